@@ -1,6 +1,7 @@
 // Combined trajectories and the A..H suite (sim/suite.hpp, docs/simulator.md).
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 
 #include "sim/imu.hpp"
@@ -46,7 +47,8 @@ TEST_CASE("suite A..H: hand-held lengths and speeds, smooth, inside the room", "
     const Stats s = walk(*path);
     CHECK(s.length >= 1.7);
     CHECK(s.length <= 2.6);
-    CHECK(path->duration() == Approx(sim::chain_length(e.chain) / e.chain.speed).epsilon(0.01));
+    // Still for rest_s, then the constant-speed walk delayed by half the ramp.
+    CHECK(path->duration() == Approx(0.5 + sim::chain_length(e.chain) / e.chain.speed + 0.3).epsilon(1e-9));
     CHECK(s.max_speed < 0.8);   // hand-held walking speeds
     CHECK(s.max_acc < 4.0);     // m/s^2
     CHECK(s.max_omega < 3.0);   // rad/s
@@ -89,7 +91,7 @@ TEST_CASE("chains: segments join with continuous heading; specs parse", "[sim][s
     CHECK((A->at(t).q_w_b * Eigen::Vector3d::UnitZ()).dot(Eigen::Vector3d::UnitX()) > std::cos(0.1));
 
   CHECK(sim::path_from_spec("circle")->duration() == INFINITY);
-  CHECK(sim::path_from_spec("C")->duration() == Approx(4.0).epsilon(0.01));
+  CHECK(sim::path_from_spec("C")->duration() == Approx(0.5 + 4.0 + 0.3).epsilon(0.01));
   const auto combo = sim::path_from_spec("straight+circle+zigzag");
   CHECK(combo->duration() == Approx((1.0 + 2 * M_PI * 0.4 + 1.0) / 0.5).epsilon(0.01));
   CHECK_THROWS_WITH(sim::path_from_spec("straight+spiral"), Catch::Contains("spiral") && Catch::Contains("A to H"));
@@ -119,6 +121,185 @@ TEST_CASE("suite: IMU from a chain integrates back to the path", "[sim][suite]")
     q = q1;
   }
   const sim::State s1 = path->at(imu.back().t);
-  CHECK((p - s1.p_w_b).norm() < 0.01);  // over 5 s of 0.45 m/s
+  CHECK((p - s1.p_w_b).norm() < 0.01);  // over 5.8 s: the rest, the ramp, 5 s at 0.45 m/s
   CHECK(q.angularDistance(s1.q_w_b) < 2e-3);
+}
+
+namespace {
+
+// Smootherstep, the ramp's speed profile, written out independently of the library.
+double smootherstep(double x) { return x * x * x * (x * (x * 6.0 - 15.0) + 10.0); }
+
+sim::ChainOptions without_start(sim::ChainOptions c) {
+  c.rest_s = 0;
+  c.ramp_s = 0;
+  return c;
+}
+
+}  // namespace
+
+TEST_CASE("suite: a still start, then a smooth speed ramp", "[sim][suite]") {
+  const Eigen::Vector3d g(0.0, 0.0, -9.81);
+  const double dt = 1e-3;
+  for (const sim::SuiteEntry& e : sim::suite()) {
+    INFO(e.name << ": " << e.description);
+    REQUIRE(e.chain.rest_s == 0.5);
+    REQUIRE(e.chain.ramp_s == 0.6);
+    CHECK(e.description.find("starts still (0.5 s), speed ramp 0.6 s") != std::string::npos);
+    const double rest = e.chain.rest_s, ramp = e.chain.ramp_s;
+    const auto path = sim::make_chain(e.chain);
+    const auto plain = sim::make_chain(without_start(e.chain));  // constant speed from t = 0
+
+    // The rest: exactly still, and the ideal IMU reads -R^T g and no rate.
+    const sim::State s0 = path->at(0.0);
+    double worst_v = 0, worst_w = 0, worst_a = 0, worst_move = 0, worst_acc = 0;
+    for (double t = 0; t <= rest; t += dt) {
+      const sim::State st = path->at(t);
+      worst_v = std::max(worst_v, st.v_w.norm());
+      worst_a = std::max(worst_a, st.a_w.norm());
+      worst_w = std::max(worst_w, st.omega_b.norm());
+      worst_move = std::max({worst_move, (st.p_w_b - s0.p_w_b).norm(), st.q_w_b.angularDistance(s0.q_w_b)});
+    }
+    sim::ImuOptions io;
+    io.noise = false;
+    const auto imu = sim::simulate_imu(*path, 0.0, rest, io);
+    REQUIRE(imu.size() == 201);  // 400 Hz over 0.5 s, both ends
+    const Eigen::Vector3d f_rest = -(s0.q_w_b.toRotationMatrix().transpose() * g);
+    double worst_gyro = 0;
+    for (const sim::ImuSample& m : imu) {
+      worst_acc = std::max(worst_acc, (m.acc - f_rest).norm());
+      worst_gyro = std::max(worst_gyro, m.gyro.norm());
+    }
+    CHECK(worst_v < 1e-9);
+    CHECK(worst_a < 1e-9);
+    CHECK(worst_w < 1e-9);
+    CHECK(worst_move < 1e-12);
+    CHECK(worst_acc < 1e-9);
+    CHECK(worst_gyro < 1e-9);
+    CHECK(f_rest.norm() == Approx(9.81));
+    // The rest starts where the constant-speed walk starts.
+    CHECK((s0.p_w_b - plain->at(0.0).p_w_b).norm() < 1e-12);
+
+    // After the ramp: the constant-speed walk, half a ramp later (the ramp
+    // covers speed * ramp / 2, the integral of smootherstep being 1/2).
+    double worst_after = 0, worst_speed = 0;
+    for (double t = rest + ramp; t <= path->duration(); t += 0.01) {
+      const sim::State a = path->at(t), b = plain->at(t - rest - 0.5 * ramp);
+      worst_after = std::max({worst_after, (a.p_w_b - b.p_w_b).norm(), (a.v_w - b.v_w).norm(), (a.a_w - b.a_w).norm(),
+                              (a.omega_b - b.omega_b).norm(), a.q_w_b.angularDistance(b.q_w_b)});
+      worst_speed = std::max(worst_speed, std::abs(a.v_w.norm() - b.v_w.norm()));
+    }
+    CHECK(worst_after < 1e-9);
+    CHECK(worst_speed < 1e-9);
+
+    // During the ramp: velocity = smootherstep(x) times the walk's, where the
+    // walk has got to the integral of smootherstep (trapezoid at 1 ms). The
+    // acceleration and rate change continuously: |da/dt| <= 3 |S'| |a_walk| / ramp
+    // + |j_walk| + |S''| |v_walk| / ramp^2 and |d omega/dt| <= |S'| |w_walk| / ramp
+    // + |w'_walk| (chain rule on a = S^2 a_walk + S' v_walk / ramp,
+    // omega = S omega_walk), with max |S'| = 15/8 and max |S''| = 10 / sqrt(3).
+    const Stats ws = walk(*plain);
+    const double s1_max = 15.0 / 8.0, s2_max = 10.0 / std::sqrt(3.0);
+    const double acc_bound = dt * (3.0 * s1_max * ws.max_acc / ramp + ws.max_acc_jump / dt + s2_max * ws.max_speed / (ramp * ramp));
+    const double omega_bound = dt * (s1_max * ws.max_omega / ramp + ws.max_omega_jump / dt);
+    INFO("bounds per ms: acc " << acc_bound << " m/s^2, rate " << omega_bound << " rad/s");
+    double tau = 0, worst_vel = 0, worst_acc_jump = 0, worst_omega_jump = 0;
+    sim::State prev = path->at(rest - 0.01);
+    for (double t = rest - 0.01 + dt; t <= rest + ramp + 0.01; t += dt) {
+      const double x0 = std::clamp((t - dt - rest) / ramp, 0.0, 1.0), x1 = std::clamp((t - rest) / ramp, 0.0, 1.0);
+      tau += 0.5 * dt * (smootherstep(x0) + smootherstep(x1));
+      const sim::State st = path->at(t), w = plain->at(std::min(tau, plain->duration()));
+      worst_vel = std::max(worst_vel, (st.v_w - smootherstep(x1) * w.v_w).norm());
+      worst_acc_jump = std::max(worst_acc_jump, (st.a_w - prev.a_w).norm());
+      worst_omega_jump = std::max(worst_omega_jump, (st.omega_b - prev.omega_b).norm());
+      prev = st;
+    }
+    CHECK(worst_vel < 1e-6);  // the trapezoid's error on tau, times the walk's acceleration
+    CHECK(worst_acc_jump < 1.05 * acc_bound);
+    CHECK(worst_omega_jump < 1.05 * omega_bound);
+    // And the ramp really accelerates: at its middle (the walk 5/64 of a ramp
+    // in) the tangential acceleration is about S'(1/2) / ramp times the walk's speed.
+    const sim::State mid = path->at(rest + 0.5 * ramp);
+    CHECK(mid.a_w.dot(mid.v_w.normalized()) ==
+          Approx(s1_max / ramp * plain->at(ramp * 5.0 / 64.0).v_w.norm()).epsilon(0.02));
+    CHECK(path->at(rest + ramp).v_w.norm() == Approx(plain->at(0.5 * ramp).v_w.norm()).epsilon(1e-9));
+  }
+  // The straight walk, C: its speed rises from 0 through 0.25 m/s (S(1/2) = 1/2) to 0.5 m/s over the ramp.
+  const auto C = sim::make_chain(sim::suite_entry("C").chain);
+  CHECK(C->at(0.5).v_w.norm() < 1e-12);
+  CHECK(C->at(0.5 + 0.3).v_w.norm() == Approx(0.25).margin(2e-3));
+  for (double t = 1.1; t <= 4.5; t += 0.1) CHECK(C->at(t).v_w.norm() == Approx(0.5).margin(2e-3));
+}
+
+TEST_CASE("chains: no still start is bit for bit the constant-speed walk; the start's options validate",
+          "[sim][suite]") {
+  sim::ChainOptions c;
+  sim::Segment a;
+  a.kind = sim::SegmentKind::Straight;
+  a.length_m = 1.3;
+  c.segments = {a};
+  c.heading = 0.3;
+  c.speed = 0.45;
+  c.height_amplitude_m = 0.05;
+  c.height_wavelength_m = 1.7;
+  REQUIRE(c.rest_s == 0);
+  REQUIRE(c.ramp_s == 0);
+  // The samples by the old formula (arc length = speed * t), fitted the same way.
+  const double T = 1.3 / 0.45;
+  const auto n = static_cast<size_t>(std::ceil(T * 200.0));
+  eval::Trajectory samples;
+  for (size_t i = 0; i <= n; ++i) {
+    const double t = T * static_cast<double>(i) / static_cast<double>(n), s = 0.45 * t;
+    const Eigen::Vector3d dir(std::cos(0.3), std::sin(0.3), 0.0);
+    eval::Pose p;
+    p.t_ns = static_cast<int64_t>(std::llround(t * 1e9));
+    p.p_w_b = Eigen::Vector3d(c.origin.x() + s * dir.x(), c.origin.y() + s * dir.y(),
+                              c.origin.z() + 0.05 * std::sin(2.0 * M_PI * s / 1.7));
+    Eigen::Vector3d unused;
+    sim::look_orientation(dir, Eigen::Vector3d::Zero(), t, c.wobble, &p.q_w_b, &unused);
+    samples.push_back(p);
+  }
+  sim::SplineOptions so;
+  so.orientation = sim::SplineOrientation::FromSamples;
+  const sim::SplinePath ref(samples, so);
+  const auto path = sim::make_chain(c);
+  REQUIRE(path->duration() == ref.duration());
+  bool identical = true;
+  for (double t = 0; t <= ref.duration(); t += 0.0071) {
+    const sim::State x = path->at(t), y = ref.at(t);
+    identical = identical && x.p_w_b == y.p_w_b && x.v_w == y.v_w && x.a_w == y.a_w && x.omega_b == y.omega_b &&
+                x.q_w_b.coeffs() == y.q_w_b.coeffs();
+  }
+  CHECK(identical);
+  CHECK(path->at(0.0).v_w.head<2>().norm() == Approx(0.45).epsilon(0.01));  // moving from the first instant
+
+  // A chain shorter than its ramp's distance (speed * ramp / 2) ends during the ramp.
+  sim::ChainOptions shortc;
+  a.length_m = 0.1;
+  shortc.segments = {a};
+  shortc.wobble = 0;
+  shortc.rest_s = 0.2;
+  shortc.ramp_s = 0.6;  // 0.15 m at 0.5 m/s
+  const auto sp = sim::make_chain(shortc);
+  CHECK(sp->duration() > 0.2);
+  CHECK(sp->duration() < 0.2 + 0.6);
+  CHECK(sp->at(sp->duration()).p_w_b.x() == Approx(-1.0 + 0.1).margin(2e-3));
+  CHECK(sp->at(sp->duration()).v_w.norm() < 0.5);
+  CHECK_THROWS_AS(sp->at(sp->duration() + 1e-3), std::out_of_range);
+  CHECK_THROWS_AS(sp->at(-1e-3), std::out_of_range);
+  // A ramp without a rest starts still at t = 0.
+  sim::ChainOptions ramp_only = shortc;
+  ramp_only.rest_s = 0;
+  CHECK(sim::make_chain(ramp_only)->at(0.0).v_w.norm() == 0.0);
+
+  sim::ChainOptions bad = c;
+  bad.rest_s = -0.1;
+  CHECK_THROWS_WITH(sim::make_chain(bad), Catch::Contains("rest_s"));
+  bad.rest_s = 0.5;
+  bad.ramp_s = NAN;
+  CHECK_THROWS_WITH(sim::make_chain(bad), Catch::Contains("ramp_s"));
+  bad.ramp_s = 0.0;  // a rest without a ramp would step the speed
+  CHECK_THROWS_WITH(sim::make_chain(bad), Catch::Contains("ramp_s must be > 0 when rest_s > 0"));
+  bad.ramp_s = -1.0;
+  CHECK_THROWS_WITH(sim::make_chain(bad), Catch::Contains("ramp_s"));
 }

@@ -74,10 +74,10 @@ expect_error "simulate missing file" "/nonexistent.txt" -- "$BITVIO" simulate --
 expect_error "simulate blur too long" "blur_exposure_s" -- "$BITVIO" simulate --blur-exposure 0.1 --out "$T/sim3"
 expect_error "simulate time scale on analytic" "--time-scale" -- "$BITVIO" simulate --time-scale 2 --out "$T/sim3"
 expect_error "simulate bad texture image" "nope.png" -- "$BITVIO" simulate --texture-image "$T/nope.png" --out "$T/sim3"
-# The suite: C is 2.0 m straight at 0.5 m/s, 4 s; default duration is the whole path.
+# The suite: C is 0.5 s still, then 2.0 m straight at 0.5 m/s (ramp 0.6 s), 4.8 s; default duration is the whole path.
 run "$BITVIO" simulate --trajectory C --fps 10 --imu-rate 50 --out "$T/simC"
 expect_eq "suite C exit code" "$RC" 0
-expect_eq "suite C frames" "$(ls "$T/simC/mav0/cam0/data" | wc -l)" 41
+expect_eq "suite C frames" "$(ls "$T/simC/mav0/cam0/data" | wc -l)" 49
 # A file trajectory, slowed down twice: 1 s of V1_02 spans 2 s.
 run "$BITVIO" simulate --trajectory "file:$SRC/../shared/data/trajectories/euroc_V1_02_medium.txt" --time-scale 2 \
     --duration 2 --fps 5 --imu-rate 20 --out "$T/simF"

@@ -17,17 +17,17 @@ if [ ! -d "$EUROC" ]; then
   exit 1
 fi
 
-# A simulated sequence in memory: 1 s of suite C.
-run "$BITVIO" vo C --duration 1 --out "$T/c" --no-progress --json
+# A simulated sequence in memory: 2.5 s of suite C (still for 0.5 s; BIT-VO's first pose at about 1.9 s).
+run "$BITVIO" vo C --duration 2.5 --out "$T/c" --no-progress --json
 expect_eq "vo exit code" "$RC" 0
 echo "$OUT" >"$T/c.json"
-expect_eq "vo frames" "$(jget "$T/c.json" frames)" 301
-expect_eq "frames.csv rows" "$(($(wc -l <"$T/c/frames.csv") - 1))" 301
-expect_eq "summary.json frames" "$(jget "$T/c/summary.json" frames)" 301
+expect_eq "vo frames" "$(jget "$T/c.json" frames)" 751
+expect_eq "frames.csv rows" "$(($(wc -l <"$T/c/frames.csv") - 1))" 751
+expect_eq "summary.json frames" "$(jget "$T/c/summary.json" frames)" 751
 expect_eq "initialised" "$(jget "$T/c.json" initialised)" true
 TRACKED=$(jget "$T/c.json" tracked)
 expect_eq "bitvo.tum rows = tracked frames" "$(wc -l <"$T/c/bitvo.tum")" "$TRACKED"
-expect_eq "groundtruth.tum rows" "$(grep -vc '^#' "$T/c/groundtruth.tum")" 301
+expect_eq "groundtruth.tum rows" "$(grep -vc '^#' "$T/c/groundtruth.tum")" 751
 # The written trajectory evaluates like the summary says (Sim(3) ATE).
 run "$BITVIO" eval "$T/c/groundtruth.tum" "$T/c/bitvo.tum" --align sim3 --t-max-diff 0.0001 --json
 echo "$OUT" >"$T/e.json"

@@ -1,7 +1,9 @@
 // Combined trajectories and the built-in A..H suite of the simulator
 // (issue 4), modelled on the seed paper's hand-held sequences: circular and
 // curved, straight, and mixed with zigzag, 1.7 to 2.6 m long at 0.4 to
-// 0.5 m/s.
+// 0.5 m/s, each starting from rest (0.5 s still, then a 0.6 s speed ramp),
+// as real hand-held recordings do: the acceleration out of rest is what makes
+// the metric scale observable from the IMU.
 //
 // A combined path is a chain of planar segments (straight, arc, zigzag)
 // joined with a continuous heading, walked at a constant speed along the
@@ -13,6 +15,20 @@
 // it, zigzag wiggles do not, as a person walking a zigzag still faces ahead)
 // or in one fixed direction (ChainLook::Fixed: a hand-held sensor moved on a
 // circle while it keeps facing the scene), plus the usual wobble.
+//
+// Still start and ramp: the constant-speed walk W(tau) (the spline above, in
+// "walk time" tau) is played through a time warp tau(t): tau = 0 for
+// t <= rest_s, then d tau / dt = S((t - rest_s) / ramp_s) with S(x) =
+// 6x^5 - 15x^4 + 10x^3 (smootherstep) over the ramp and 1 after it. So the
+// body is exactly still while resting (v = a = omega = 0, its pose W(0)),
+// speed, acceleration and jerk rise from zero (S' and S'' vanish at both
+// ends: the specific force has no step or kink), and after the ramp the walk
+// runs at `speed`, ramp_s / 2 behind the constant-speed walk. Everything the
+// walk does, the wobble included, follows tau: angular rate scales with the
+// speed ratio S and the wobble's phase stands still during the rest.
+// Duration: rest_s + chain_length / speed + ramp_s / 2 (a chain shorter than
+// speed * ramp_s / 2 ends during the ramp, when tau reaches the walk's end).
+// rest_s = ramp_s = 0 is the plain constant-speed walk, bit for bit.
 //
 // Conventions: frames and units as sim/trajectory.hpp; headings are rad about
 // world z, arc radii are signed (> 0 turns left, counter-clockwise from above).
@@ -54,12 +70,16 @@ struct ChainOptions {
   double wobble = 0.03;           // rad, as TrajectoryParams::wobble
   ChainLook look = ChainLook::Heading;
   double fixed_heading = 0.0;     // rad about world z, the view direction of ChainLook::Fixed
+  double rest_s = 0.0;            // s held exactly still at the start, >= 0 (> 0 needs ramp_s > 0)
+  double ramp_s = 0.0;            // s over which the speed rises from 0 to `speed` (smootherstep), >= 0
   void validate() const;          // throws std::invalid_argument naming the field
 };
 
 // The chain's length along its base curve (zigzag excursions excluded).
 double chain_length(const ChainOptions& c);
-// The chain as a smooth path (duration = chain_length / speed).
+// The chain as a smooth path (duration = rest_s + chain_length / speed +
+// ramp_s / 2, see the top of the file). Outside [0, duration()] (1e-6 s
+// tolerance) its at() throws std::out_of_range, as SplinePath's.
 std::shared_ptr<const Path> make_chain(const ChainOptions& c);
 
 struct SuiteEntry {

@@ -1,14 +1,23 @@
+// Chains, their still start and the A..H suite; conventions in sim/suite.hpp
+// (seconds, metres, radians; world z up; headings about world z).
 #include "sim/suite.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
+#include <utility>
 
 namespace sim {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 constexpr double kSampleRate = 200.0;  // Hz: chain samples for the spline fit
+// The suite's still start: hand-held recordings begin at rest, and the speed
+// ramp out of it is what lets the IMU tell the metric scale (a walk at
+// constant speed has no acceleration to measure it by).
+constexpr double kSuiteRestS = 0.5;  // s
+constexpr double kSuiteRampS = 0.6;  // s
+constexpr const char* kSuiteStartText = "; starts still (0.5 s), speed ramp 0.6 s";  // keep with the two above
 
 double smoothstep(double x) {
   x = std::clamp(x, 0.0, 1.0);
@@ -59,6 +68,64 @@ Eigen::Vector2d chain_point(const ChainOptions& c, double s, double* heading) {
   return Eigen::Vector2d(start.x, start.y);  // not reached: validate() requires a segment
 }
 
+// Smootherstep S(x) = 6x^5 - 15x^4 + 10x^3, its integral and derivative on [0, 1].
+double ramp_integral(double x) { return x * x * x * x * (2.5 + x * (x - 3.0)); }
+double ramp_rate(double x) { return x * x * x * (10.0 + x * (6.0 * x - 15.0)); }
+double ramp_rate_dot(double x) { return 30.0 * x * x * (1.0 - x) * (1.0 - x); }
+
+// The constant-speed walk played through the time warp tau(t) of the header:
+// still for rest_s, smootherstep speed ramp over ramp_s, then walk time.
+class ChainPath final : public Path {
+ public:
+  ChainPath(std::shared_ptr<const SplinePath> walk, double rest_s, double ramp_s)
+      : walk_(std::move(walk)), rest_s_(rest_s), ramp_s_(ramp_s) {
+    const double T = walk_->duration();
+    if (T >= 0.5 * ramp_s_) {
+      duration_ = rest_s_ + ramp_s_ + (T - 0.5 * ramp_s_);
+    } else {  // the walk ends during the ramp: solve ramp_s P(x) = T (P increasing)
+      double lo = 0.0, hi = 1.0;
+      for (int i = 0; i < 100; ++i) {
+        const double mid = 0.5 * (lo + hi);
+        (ramp_s_ * ramp_integral(mid) < T ? lo : hi) = mid;
+      }
+      duration_ = rest_s_ + ramp_s_ * hi;
+    }
+  }
+
+  State at(double t) const override {
+    if (!(t >= -1e-6 && t <= duration_ + 1e-6))
+      throw std::out_of_range("sim::make_chain path: t = " + std::to_string(t) + " s outside [0, " +
+                              std::to_string(duration_) + "] s");
+    const double u = t - rest_s_;
+    double tau = 0, rate = 0, rate_dot = 0;  // walk time and its first two derivatives
+    if (u >= ramp_s_) {
+      tau = std::min(u - 0.5 * ramp_s_, walk_->duration());
+      rate = 1.0;
+    } else if (u > 0) {
+      const double x = u / ramp_s_;
+      tau = std::min(ramp_s_ * ramp_integral(x), walk_->duration());
+      rate = ramp_rate(x);
+      rate_dot = ramp_rate_dot(x) / ramp_s_;
+    }
+    const State w = walk_->at(tau);
+    State s;
+    s.t = t;
+    s.p_w_b = w.p_w_b;
+    s.q_w_b = w.q_w_b;
+    // Chain rule: d/dt = rate d/dtau. Exactly zero while resting (rate = rate_dot = 0).
+    s.v_w = rate * w.v_w;
+    s.a_w = rate * rate * w.a_w + rate_dot * w.v_w;
+    s.omega_b = rate * w.omega_b;
+    return s;
+  }
+
+  double duration() const override { return duration_; }
+
+ private:
+  std::shared_ptr<const SplinePath> walk_;
+  double rest_s_ = 0, ramp_s_ = 0, duration_ = 0;
+};
+
 }  // namespace
 
 void ChainOptions::validate() const {
@@ -77,6 +144,10 @@ void ChainOptions::validate() const {
   if (!std::isfinite(fixed_heading)) throw std::invalid_argument("ChainOptions: fixed_heading must be finite");
   if (!origin.allFinite() || !std::isfinite(heading) || !std::isfinite(height_amplitude_m))
     throw std::invalid_argument("ChainOptions: origin, heading and height_amplitude_m must be finite");
+  if (!(rest_s >= 0) || !std::isfinite(rest_s)) throw std::invalid_argument("ChainOptions: rest_s must be >= 0 and finite");
+  if (!(ramp_s >= 0) || !std::isfinite(ramp_s)) throw std::invalid_argument("ChainOptions: ramp_s must be >= 0 and finite");
+  // Without a ramp the speed would step from 0 to `speed` at the end of the rest.
+  if (rest_s > 0 && ramp_s == 0) throw std::invalid_argument("ChainOptions: ramp_s must be > 0 when rest_s > 0");
 }
 
 double chain_length(const ChainOptions& c) {
@@ -106,7 +177,9 @@ std::shared_ptr<const Path> make_chain(const ChainOptions& c) {
   }
   SplineOptions so;
   so.orientation = SplineOrientation::FromSamples;  // the sampled headings, fitted smoothly
-  return std::make_shared<const SplinePath>(samples, so);
+  auto walk = std::make_shared<const SplinePath>(samples, so);
+  if (c.rest_s == 0 && c.ramp_s == 0) return walk;  // the constant-speed walk itself
+  return std::make_shared<const ChainPath>(std::move(walk), c.rest_s, c.ramp_s);
 }
 
 std::vector<SuiteEntry> suite() {
@@ -126,11 +199,13 @@ std::vector<SuiteEntry> suite() {
     c.speed = speed;
     c.height_amplitude_m = h_amp;
     c.look = look;
+    c.rest_s = kSuiteRestS;
+    c.ramp_s = kSuiteRampS;
     return c;
   };
   const ChainLook fixed = ChainLook::Fixed;
   const double lap = 2.0 * kPi * 0.35;
-  return {
+  std::vector<SuiteEntry> all = {
       {"A", "circle: one lap of radius 0.35 m at 0.45 m/s, facing +x", chain({seg(K::Arc, lap, 0.35)}, 0.45, 0.0, fixed)},
       {"B", "curve: a 2.0 m left arc of radius 1.2 m with a 0.1 m height wave", chain({seg(K::Arc, 2.0, 1.2)}, 0.5, 0.1)},
       {"C", "straight: 2.0 m at 0.5 m/s", chain({seg(K::Straight, 2.0)}, 0.5)},
@@ -144,6 +219,8 @@ std::vector<SuiteEntry> suite() {
       {"H", "straight 0.6 m, zigzag 1.0 m, 45 degree right arc of radius 1.0 m",
        chain({seg(K::Straight, 0.6), seg(K::Zigzag, 1.0), seg(K::Arc, kPi / 4, -1.0)}, 0.45)},
   };
+  for (SuiteEntry& e : all) e.description += kSuiteStartText;
+  return all;
 }
 
 SuiteEntry suite_entry(const std::string& name) {
