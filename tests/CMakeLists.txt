@@ -119,6 +119,10 @@ endif()
 add_executable(test_pipeline_vo test_pipeline_vo.cpp)
 target_link_libraries(test_pipeline_vo PRIVATE bitvio_pipeline test_main)
 catch_discover_tests(test_pipeline_vo)
+# BIT-VIO end to end: front end, BIT-VO and the iterated EKF (tools/pipeline/vio_run.hpp).
+add_executable(test_pipeline_vio test_pipeline_vio.cpp)
+target_link_libraries(test_pipeline_vio PRIVATE bitvio_pipeline test_main)
+catch_discover_tests(test_pipeline_vio)
 add_test(NAME cli_bitvio_vo
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/test_bitvio_vo.sh $<TARGET_FILE:bitvio_cli>
                  $<TARGET_FILE:fpsp_cli_check> ${PROJECT_SOURCE_DIR})

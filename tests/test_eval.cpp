@@ -2,6 +2,7 @@
 // constructions (known similarity transforms, hand-computed statistics).
 #include <catch2/catch.hpp>
 
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -173,4 +174,34 @@ TEST_CASE("eval: bad input names the file and line", "[eval]") {
   eval::Trajectory a = random_walk(10, 3), b = random_walk(10, 4);
   for (auto& p : b) p.t_ns += 1'000'000'000'000;
   CHECK_THROWS_WITH(eval::evaluate(a, b), Catch::Contains("no timestamps"));
+}
+
+TEST_CASE("eval: jitter is the RMS second difference over evenly spaced runs", "[eval]") {
+  // A parabola p = (a t^2 / 2, 0, 0) has second difference a dt^2 everywhere.
+  const double a = 0.8, dt = 1.0 / 300.0;
+  eval::Trajectory t;
+  for (int k = 0; k < 50; ++k) {
+    const double s = k * dt;
+    t.push_back(eval::Pose{static_cast<int64_t>(std::llround(s * 1e9)), Eigen::Vector3d(0.5 * a * s * s, 1.0, 2.0),
+                           Eigen::Quaterniond::Identity()});
+  }
+  CHECK(eval::jitter_m(t) == Approx(a * dt * dt).epsilon(1e-6));
+  // Rigid motion of the whole trajectory leaves it; a scale scales it.
+  eval::Trajectory moved = t, scaled = t;
+  const Eigen::Quaterniond R(Eigen::AngleAxisd(0.7, Eigen::Vector3d(1, 2, 3).normalized()));
+  for (auto& p : moved) p.p_w_b = R * p.p_w_b + Eigen::Vector3d(4, 5, 6);
+  for (auto& p : scaled) p.p_w_b *= 3.0;
+  CHECK(eval::jitter_m(moved) == Approx(a * dt * dt).epsilon(1e-6));
+  CHECK(eval::jitter_m(scaled) == Approx(3 * a * dt * dt).epsilon(1e-6));
+  // Alternating +-e noise on a straight line: second difference 4e (interior).
+  eval::Trajectory noisy;
+  const double e = 0.002;
+  for (int k = 0; k < 40; ++k)
+    noisy.push_back(eval::Pose{k * 10'000'000LL, Eigen::Vector3d(0.01 * k, (k % 2 ? e : -e), 0.0), Eigen::Quaterniond::Identity()});
+  CHECK(eval::jitter_m(noisy) == Approx(4 * e).epsilon(1e-9));
+  // A missing frame breaks the run: the triples across the gap are skipped.
+  eval::Trajectory gap = noisy;
+  gap.erase(gap.begin() + 20);
+  CHECK(eval::jitter_m(gap) == Approx(4 * e).epsilon(1e-9));
+  CHECK(eval::jitter_m(eval::Trajectory(t.begin(), t.begin() + 2)) == 0.0);
 }

@@ -437,3 +437,39 @@ TEST_CASE("one relative update equals the textbook augmented EKF update; absolut
   REQUIRE(f.clone().t_ns == c1.t_ns);
   REQUIRE(f.clone_cross_covariance().allFinite());
 }
+
+TEST_CASE("relative pose covariance equals the numerically differentiated composition", "[fusion][relative]") {
+  std::mt19937_64 rng(41);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (int trial = 0; trial < 20; ++trial) {
+    const Vector3d p_a(u(rng), u(rng), u(rng)), p_b(u(rng), u(rng), u(rng));
+    const Quaterniond q_a = random_q(rng, 3.0), q_b = random_q(rng, 3.0);
+    Matrix6d A = Matrix6d::Random(), B = Matrix6d::Random();
+    const Matrix6d S_a = A * A.transpose() + 0.1 * Matrix6d::Identity();
+    const Matrix6d S_b = B * B.transpose() + 0.1 * Matrix6d::Identity();
+    Vector3d p_z;
+    Quaterniond q_z;
+    Matrix6d S_z;
+    fusion::relative_pose(p_a, q_a, S_a, p_b, q_b, S_b, &p_z, &q_z, &S_z);
+    // Independent: z from the poses directly, and its Jacobians by central
+    // differences of the perturbed composition on the manifold.
+    REQUIRE((p_z - q_a.conjugate() * (p_b - p_a)).norm() < 1e-12);
+    REQUIRE(q_z.angularDistance(q_a.conjugate() * q_b) < 1e-12);
+    auto z_minus = [&](const Vector6d& e_a, const Vector6d& e_b) {
+      const Vector3d pa = p_a + e_a.head<3>(), pb = p_b + e_b.head<3>();
+      const Quaterniond qa = q_a * fusion::exp_so3(e_a.tail<3>()), qb = q_b * fusion::exp_so3(e_b.tail<3>());
+      Vector6d d;
+      d << qa.conjugate() * (pb - pa) - p_z, fusion::log_so3(q_z.conjugate() * (qa.conjugate() * qb));
+      return d;
+    };
+    Matrix6d J_a, J_b;
+    const double h = 1e-6;
+    for (int k = 0; k < 6; ++k) {
+      const Vector6d e = Vector6d::Unit(k) * h;
+      J_a.col(k) = (z_minus(e, Vector6d::Zero()) - z_minus(-e, Vector6d::Zero())) / (2 * h);
+      J_b.col(k) = (z_minus(Vector6d::Zero(), e) - z_minus(Vector6d::Zero(), -e)) / (2 * h);
+    }
+    const Matrix6d expect = J_a * S_a * J_a.transpose() + J_b * S_b * J_b.transpose();
+    REQUIRE((S_z - expect).cwiseAbs().maxCoeff() < 1e-6 * expect.cwiseAbs().maxCoeff());
+  }
+}

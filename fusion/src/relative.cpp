@@ -79,4 +79,21 @@ Vector6d relative_residual(const PoseClone& c, const NominalState& x, const Vect
   return r;
 }
 
+void relative_pose(const Eigen::Vector3d& p_a, const Eigen::Quaterniond& q_a, const Matrix6d& S_a,
+                   const Eigen::Vector3d& p_b, const Eigen::Quaterniond& q_b, const Matrix6d& S_b,
+                   Eigen::Vector3d* p_z, Eigen::Quaterniond* q_z, Matrix6d* S_z) {
+  const Eigen::Matrix3d Rt_a = q_a.toRotationMatrix().transpose();
+  const Eigen::Quaterniond q = (q_a.conjugate() * q_b).normalized();
+  const Eigen::Vector3d p = Rt_a * (p_b - p_a);
+  Matrix6d J_a = Matrix6d::Zero(), J_b = Matrix6d::Zero();
+  J_a.topLeftCorner<3, 3>() = -Rt_a;
+  J_a.topRightCorner<3, 3>() = skew(p);
+  J_a.bottomRightCorner<3, 3>() = -q.toRotationMatrix().transpose();
+  J_b.topLeftCorner<3, 3>() = Rt_a;
+  J_b.bottomRightCorner<3, 3>().setIdentity();
+  if (p_z) *p_z = p;
+  if (q_z) *q_z = q;
+  if (S_z) *S_z = J_a * S_a * J_a.transpose() + J_b * S_b * J_b.transpose();
+}
+
 }  // namespace fusion

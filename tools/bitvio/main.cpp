@@ -1,6 +1,8 @@
-// bitvio: the BIT-VIO command. Today: `bitvio eval GT EST`, trajectory
-// evaluation as evo does it (docs/evaluation.md), and `bitvio simulate`, a
-// rendered sequence written as an EuRoC folder (docs/simulator.md).
+// bitvio: the BIT-VIO command: `bitvio eval GT EST`, trajectory evaluation
+// as evo does it (docs/evaluation.md); `bitvio simulate`, a rendered sequence
+// written as an EuRoC folder (docs/simulator.md); `bitvio vo`, BIT-VO alone
+// (docs/bitvo.md); and `bitvio run`, the whole BIT-VIO pipeline (run.cpp,
+// docs/results.md).
 #include <CLI/CLI.hpp>
 #include <cstdio>
 #include <cstdlib>
@@ -16,24 +18,17 @@
 #include "common/progress.hpp"
 #include "pipeline/vo_run.hpp"
 #include "sim/euroc_writer.hpp"
+#include "common.hpp"
+#include "run.hpp"
 #include "sim_args.hpp"
 
 namespace {
 
 constexpr int kExitError = 2;
+using bitvio_cli::open_source;
+using bitvio_cli::stats_json;
+using bitvio_cli::write_text;
 using fpsp_cli::Json;
-
-Json stats_json(const eval::ErrorStats& s) {
-  Json o = Json::object();
-  o.set("rmse", s.rmse);
-  o.set("mean", s.mean);
-  o.set("median", s.median);
-  o.set("std", s.std);
-  o.set("min", s.min);
-  o.set("max", s.max);
-  o.set("n", static_cast<unsigned long long>(s.n));
-  return o;
-}
 
 void print_stats(const char* what, const char* unit, const eval::ErrorStats& s) {
   std::printf("  %-26s rmse %10.6f  mean %10.6f  median %10.6f  std %10.6f  min %10.6f  max %10.6f  (%zu) [%s]\n", what,
@@ -155,11 +150,6 @@ int cmd_simulate(const bitvio_cli::SimArgs& a, const std::string& out) {
   return 0;
 }
 
-void write_text(const std::string& path, const std::string& text) {
-  std::ofstream f(path, std::ios::binary | std::ios::trunc);
-  if (!f || !(f << text)) throw std::runtime_error(path + ": cannot write");
-}
-
 struct VoArgs {
   std::string dataset, out, noise = "off";
   int fast_threshold = kernels::FrontEndOptions{}.fast_threshold, max_corners = kernels::FrontEndOptions{}.max_corners;
@@ -174,22 +164,6 @@ void write_frame_row(std::ofstream& f, const pipeline::VoFrame& v) {
     << s.rejected_points << "," << s.map_points << ","
     << s.keyframes << "," << (s.keyframe ? 1 : 0) << "," << s.rms_px << "," << s.time_us << "," << v.frontend_us << ","
     << v.device_time_us << "\n";
-}
-
-std::unique_ptr<pipeline::FrameSource> open_source(const std::string& dataset, const bitvio_cli::SimArgs& sim,
-                                                   std::unique_ptr<sim::Sequence>& seq_holder, std::string* label) {
-  namespace fs = std::filesystem;
-  if (!dataset.empty() && fs::is_directory(dataset)) {
-    *label = dataset;
-    return std::make_unique<pipeline::EurocSource>(dataset);
-  }
-  if (!dataset.empty() && dataset.rfind("file:", 0) != 0 && dataset.find('/') != std::string::npos)
-    throw std::runtime_error(dataset + ": no such EuRoC folder (or give a simulator trajectory: A..H, circle, file:PATH, ...)");
-  bitvio_cli::SimArgs a = sim;
-  if (!dataset.empty()) a.trajectory = dataset;  // a simulator configuration: A..H, circle, file:PATH, ...
-  seq_holder = std::make_unique<sim::Sequence>(bitvio_cli::make_sequence(a));
-  *label = a.real_imu.empty() ? a.trajectory : "real-imu";
-  return std::make_unique<pipeline::SimSource>(*seq_holder, *label);
 }
 
 int cmd_vo(const VoArgs& a, const bitvio_cli::SimArgs& sim) {
@@ -302,6 +276,9 @@ int main(int argc, char** argv) {
   voc->add_flag("--no-progress", va.no_progress, "no progress bar");
   voc->add_flag("--json", va.json, "print the summary as JSON");
   bitvio_cli::add_sim_options(voc, vsa);
+  bitvio_cli::RunArgs ra;
+  auto* runc = app.add_subcommand("run", "the whole BIT-VIO pipeline (front end, BIT-VO, iterated EKF) on sequences; none: the suite A..H");
+  bitvio_cli::add_run_options(runc, ra);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -312,6 +289,7 @@ int main(int argc, char** argv) {
     if (*ev) return cmd_eval(ea);
     if (*simc) return cmd_simulate(sa, sim_out);
     if (*voc) return cmd_vo(va, vsa);
+    if (*runc) return bitvio_cli::cmd_run(ra);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "bitvio: %s\n", e.what());
     return kExitError;

@@ -39,4 +39,14 @@ Vector6d relative_residual(const PoseClone& c, const NominalState& x, const Eige
                            const Eigen::Vector3d& z_p, const Eigen::Quaterniond& z_q, Matrix6x25d* H_x,
                            Matrix6d* H_c);
 
+// The relative pose z = T_a^-1 T_b of two camera poses (p in vision units,
+// errors [dp (v); dtheta (right)] as BIT-VO's covariance) and its
+// covariance, treating the two poses' errors as independent (each pose's
+// own measurement noise; an error both share, such as the map's, cancels in
+// z and is left out): Sigma_z = J_a Sigma_a J_a^T + J_b Sigma_b J_b^T with
+//   J_a = [-R_a^T, skew(p_z); 0, -R_z^T],  J_b = [R_a^T, 0; 0, I].
+void relative_pose(const Eigen::Vector3d& p_a, const Eigen::Quaterniond& q_a, const Matrix6d& S_a,
+                   const Eigen::Vector3d& p_b, const Eigen::Quaterniond& q_b, const Matrix6d& S_b,
+                   Eigen::Vector3d* p_z, Eigen::Quaterniond* q_z, Matrix6d* S_z);
+
 }  // namespace fusion

@@ -112,6 +112,11 @@ CsvResult<GroundTruthState> read_ground_truth_csv(const std::filesystem::path& f
 CsvResult<ImageEntry> read_image_list_csv(const std::filesystem::path& file, const ReadOptions& opt = {});
 CameraCalibration read_camera_yaml(const std::filesystem::path& file);
 ImuNoise read_imu_yaml(const std::filesystem::path& file);
+// For a sequence without imu0/sensor.yaml: the EuRoC ADIS16448 figures (gyro
+// 1.6968e-4 rad/s/sqrt(Hz), 1.9393e-5 rad/s^2/sqrt(Hz); accel 2.0e-3
+// m/s^2/sqrt(Hz), 3.0e-3 m/s^3/sqrt(Hz)), the rate from the median sample
+// interval of `imu` (0 with fewer than 2 samples), T_b_i identity.
+ImuNoise default_imu_noise(const std::vector<ImuSample>& imu);
 
 // Reads an image file as 8-bit grey (colour converted, 16-bit scaled by
 // 1/257, as fpsp::load_image). Throws dataset::Error naming the file.

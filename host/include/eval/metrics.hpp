@@ -63,4 +63,10 @@ struct EvalResult {
 };
 EvalResult evaluate(const Trajectory& gt, const Trajectory& est, const EvalOptions& o = {});
 
+// Jitter: the RMS of the second difference p[k+1] - 2 p[k] + p[k-1] of
+// consecutive positions [m], over the triples whose two stamp intervals agree
+// within 1 % (a missing frame breaks the run); 0 without such a triple.
+// Invariant to rigid motion of the whole trajectory; scaled by a Sim(3).
+double jitter_m(const Trajectory& t);
+
 }  // namespace eval

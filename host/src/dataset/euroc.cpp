@@ -414,6 +414,21 @@ CameraCalibration read_camera_yaml(const fs::path& file) {
   return c;
 }
 
+ImuNoise default_imu_noise(const std::vector<ImuSample>& imu) {
+  ImuNoise n;
+  n.gyro_noise_density = 1.6968e-04;
+  n.gyro_random_walk = 1.9393e-05;
+  n.accel_noise_density = 2.0e-3;
+  n.accel_random_walk = 3.0e-3;
+  std::vector<int64_t> dts;
+  for (size_t i = 1; i < imu.size(); ++i) dts.push_back(imu[i].t_ns - imu[i - 1].t_ns);
+  if (!dts.empty()) {
+    std::nth_element(dts.begin(), dts.begin() + static_cast<std::ptrdiff_t>(dts.size() / 2), dts.end());
+    if (dts[dts.size() / 2] > 0) n.rate_hz = 1e9 / static_cast<double>(dts[dts.size() / 2]);
+  }
+  return n;
+}
+
 ImuNoise read_imu_yaml(const fs::path& file) {
   const Yaml y = parse_yaml(file);
   ImuNoise n;

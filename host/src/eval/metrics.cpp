@@ -3,6 +3,7 @@
 #include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <numeric>
 
 namespace eval {
@@ -166,6 +167,18 @@ EvalResult evaluate(const Trajectory& gt, const Trajectory& est, const EvalOptio
   r.rpe_trans_m = stats_of(rt);
   r.rpe_rot_deg = stats_of(rr);
   return r;
+}
+
+double jitter_m(const Trajectory& t) {
+  double sum = 0;
+  size_t n = 0;
+  for (size_t k = 1; k + 1 < t.size(); ++k) {
+    const int64_t d1 = t[k].t_ns - t[k - 1].t_ns, d2 = t[k + 1].t_ns - t[k].t_ns;
+    if (d1 <= 0 || d2 <= 0 || std::llabs(d1 - d2) * 100 > std::max(d1, d2)) continue;
+    sum += (t[k + 1].p_w_b - 2.0 * t[k].p_w_b + t[k - 1].p_w_b).squaredNorm();
+    ++n;
+  }
+  return n ? std::sqrt(sum / static_cast<double>(n)) : 0.0;
 }
 
 }  // namespace eval

@@ -32,22 +32,12 @@ Sequence real_imu_sequence(const std::string& euroc_root, SequenceOptions opt, c
   if (opt.duration_s > span + 1e-9)
     throw std::invalid_argument("duration " + std::to_string(opt.duration_s) + " s exceeds the " + std::to_string(span) +
                                 " s covered by both the ground truth and the IMU of " + euroc_root);
-  if (seq.imu_noise) {
-    opt.imu.rate_hz = seq.imu_noise->rate_hz;
-    opt.imu.params.gyro_noise_density = seq.imu_noise->gyro_noise_density;
-    opt.imu.params.gyro_random_walk = seq.imu_noise->gyro_random_walk;
-    opt.imu.params.acc_noise_density = seq.imu_noise->accel_noise_density;
-    opt.imu.params.acc_random_walk = seq.imu_noise->accel_random_walk;
-  } else {
-    std::vector<int64_t> dts;
-    for (size_t i = 1; i < raw.size(); ++i) dts.push_back(raw[i].t_ns - raw[i - 1].t_ns);
-    std::nth_element(dts.begin(), dts.begin() + static_cast<std::ptrdiff_t>(dts.size() / 2), dts.end());
-    opt.imu.rate_hz = 1e9 / static_cast<double>(dts[dts.size() / 2]);
-    opt.imu.params.gyro_noise_density = 1.6968e-04;
-    opt.imu.params.gyro_random_walk = 1.9393e-05;
-    opt.imu.params.acc_noise_density = 2.0e-3;
-    opt.imu.params.acc_random_walk = 3.0e-3;
-  }
+  const dataset::ImuNoise noise = seq.imu_noise ? *seq.imu_noise : dataset::default_imu_noise(raw);
+  opt.imu.rate_hz = noise.rate_hz;
+  opt.imu.params.gyro_noise_density = noise.gyro_noise_density;
+  opt.imu.params.gyro_random_walk = noise.gyro_random_walk;
+  opt.imu.params.acc_noise_density = noise.accel_noise_density;
+  opt.imu.params.acc_random_walk = noise.accel_random_walk;
 
   std::vector<ImuSample> imu;
   size_t j = 0;

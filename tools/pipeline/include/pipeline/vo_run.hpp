@@ -16,66 +16,15 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "bitvo/odometry.hpp"
 #include "dataset/camera.hpp"
-#include "dataset/euroc.hpp"
 #include "eval/metrics.hpp"
 #include "kernels/front_end.hpp"
-#include "sim/sequence.hpp"
+#include "pipeline/source.hpp"
 
 namespace pipeline {
-
-struct SourceFrame {
-  int64_t t_ns = 0;
-  dataset::GreyImage image;       // sensor-sized 8-bit grey
-  std::optional<eval::Pose> gt_T_w_c;
-};
-
-class FrameSource {
- public:
-  virtual ~FrameSource() = default;
-  virtual bool next(SourceFrame& f) = 0;   // false at the end
-  virtual size_t size() const = 0;         // frames in all
-  virtual dataset::PinholeRadTan camera() const = 0;  // of the sensor-sized images
-  virtual std::string name() const = 0;
-};
-
-// A simulated sequence rendered in memory.
-class SimSource final : public FrameSource {
- public:
-  SimSource(sim::Sequence& seq, std::string name) : seq_(seq), name_(std::move(name)) {}
-  bool next(SourceFrame& f) override;
-  size_t size() const override { return seq_.frame_count(); }
-  dataset::PinholeRadTan camera() const override { return seq_.options().camera; }
-  std::string name() const override { return name_; }
-
- private:
-  sim::Sequence& seq_;
-  std::string name_;
-  sim::SimFrame frame_;
-};
-
-// An EuRoC folder: cam0 images fitted to the 256x256 sensor (Stretch, as
-// fpsp::load_image), intrinsics adjusted, ground truth (if any) interpolated
-// at the frame stamps (linear / slerp between the neighbouring rows, none
-// outside the ground truth's span or across gaps above 50 ms).
-class EurocSource final : public FrameSource {
- public:
-  explicit EurocSource(const std::string& root, const dataset::ReadOptions& read = {});
-  bool next(SourceFrame& f) override;
-  size_t size() const override { return stream_->size(); }
-  dataset::PinholeRadTan camera() const override { return camera_; }
-  std::string name() const override { return name_; }
-
- private:
-  dataset::EurocSequence seq_;
-  std::unique_ptr<dataset::ImageStream> stream_;
-  dataset::PinholeRadTan camera_;
-  sim::CameraExtrinsics T_b_c_;  // cam0's T_BS
-  std::string name_;
-  size_t gt_pos_ = 0;
-};
 
 struct VoRunOptions {
   kernels::FrontEndOptions front_end;
@@ -104,6 +53,32 @@ struct VoRunResult {
   double median_frontend_us = 0;
   double wall_s = 0;
 };
+
+// The per-frame step of run_vo, for pipelines that interleave other work
+// with it (run_vio): the front end and BIT-VO on one frame, with running totals.
+class VoRunner {
+ public:
+  VoRunner(const dataset::PinholeRadTan& camera, const VoRunOptions& o);  // validates o
+  VoFrame process(const SourceFrame& f);
+  // Totals, medians and the Sim(3) ATE of everything processed so far
+  // (wall_s is left to the caller).
+  VoRunResult result() const;
+
+ private:
+  VoRunOptions opt_;
+  bitvo::Odometry vo_;
+  kernels::FrontEnd fe_;
+  fpsp::Device dev_;
+  fpsp::Image8 img_;
+  VoRunResult r_;
+  std::vector<double> host_us_, fe_us_;
+  int64_t t_first_ = 0;
+  std::optional<Eigen::Vector3d> last_gt_;
+};
+
+// The Sim(3) ATE of `est` against `gt` (stamps associated within 0.1 ms), or
+// none with fewer than 3 pairs or a degenerate alignment.
+std::optional<eval::EvalResult> try_evaluate(const eval::Trajectory& gt, const eval::Trajectory& est, eval::Alignment a);
 
 // Runs the whole source; on_frame (if set) sees each frame as it is done.
 VoRunResult run_vo(FrameSource& src, const VoRunOptions& o, const std::function<void(const VoFrame&)>& on_frame = {});

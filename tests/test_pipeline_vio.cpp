@@ -1,0 +1,219 @@
+// BIT-VIO end to end (tools/pipeline/vio_run.hpp): simulator -> emulated
+// SCAMP-5 front end -> BIT-VO -> iterated EKF with the simulated IMU, scored
+// against the ground truth as evo would. Also: the screening of bad IMU
+// samples (counted exactly), the repair of broken VO covariances, the
+// moving-start initialisation and determinism. The full A..H table is in
+// docs/results.md (bitvio run).
+#include <catch2/catch.hpp>
+
+#include <Eigen/Eigenvalues>
+
+#include <cmath>
+#include <limits>
+
+#include "pipeline/vio_run.hpp"
+#include "sim/suite.hpp"
+
+namespace {
+
+sim::Sequence make_sequence(const std::string& spec, double duration_s = 0) {
+  sim::SequenceOptions so;
+  so.duration_s = duration_s > 0 ? duration_s : sim::path_from_spec(spec)->duration();
+  return sim::Sequence(sim::path_from_spec(spec), so);
+}
+
+pipeline::VioRunResult run(const std::string& spec, double duration_s = 0, const pipeline::VioRunOptions& o = {}) {
+  sim::Sequence seq = make_sequence(spec, duration_s);
+  pipeline::SimSource src(seq, spec);
+  return pipeline::run_vio(src, o);
+}
+
+bool all_finite(const eval::Trajectory& t) {
+  for (const eval::Pose& p : t)
+    if (!p.p_w_b.allFinite() || !p.q_w_b.coeffs().allFinite()) return false;
+  return true;
+}
+
+// Corrupts the IMU of another source: NaN samples, spikes, duplicated
+// stamps and one gap, each at known sample indices (never adjacent), and
+// counts what it did.
+class FaultySource final : public pipeline::FrameSource {
+ public:
+  explicit FaultySource(pipeline::FrameSource& in) : in_(in) {}
+  bool next(pipeline::SourceFrame& f) override {
+    if (!in_.next(f)) return false;
+    std::vector<fusion::ImuSample> out;
+    for (const fusion::ImuSample& s : f.imu) {
+      const size_t k = index_++;
+      if (k >= 1200 && k < 1224) {  // a 60 ms gap (24 samples at 400 Hz): over EkfOptions::max_imu_gap_s
+        gap_dropped_ = true;
+        continue;
+      }
+      fusion::ImuSample c = s;
+      if (k > 200 && k % 97 == 0) {
+        c.acc.x() = std::numeric_limits<double>::quiet_NaN();
+        ++nan_;
+      } else if (k > 200 && k % 151 == 0) {
+        c.acc += Eigen::Vector3d(0, 0, 120.0);  // a jump far beyond max_acc_jump_m_s2, for one sample
+        ++spikes_;
+      }
+      out.push_back(c);
+      if (k > 200 && k % 173 == 0 && k % 97 != 0 && k % 151 != 0) {
+        out.push_back(c);  // the same stamp twice
+        ++dups_;
+      }
+    }
+    f.imu = std::move(out);
+    return true;
+  }
+  size_t size() const override { return in_.size(); }
+  dataset::PinholeRadTan camera() const override { return in_.camera(); }
+  std::string name() const override { return in_.name(); }
+  std::optional<pipeline::ImuInfo> imu() const override { return in_.imu(); }
+  size_t nan_ = 0, spikes_ = 0, dups_ = 0;
+  bool gap_dropped_ = false;
+
+ private:
+  pipeline::FrameSource& in_;
+  size_t index_ = 0;
+};
+
+}  // namespace
+
+TEST_CASE("BIT-VIO on suite F: metric, below BIT-VO, and far smoother", "[pipeline][vio]") {
+  const pipeline::VioRunResult r = run("F");
+  REQUIRE(r.init == pipeline::VioInit::Still);
+  REQUIRE(r.vo.ate_sim3.has_value());
+  REQUIRE(r.bitvio_se3.has_value());
+  REQUIRE(r.imu_only_se3.has_value());
+  const double L = r.vo.path_length_m;
+  INFO("BIT-VO Sim(3) " << r.vo.ate_sim3->ate_trans_m.rmse << " m, BIT-VIO SE(3) " << r.bitvio_se3->ate_trans_m.rmse
+                        << " m, IMU-only " << r.imu_only_se3->ate_trans_m.rmse << " m, path " << L << " m, jitter "
+                        << r.jitter_bitvo_m << " / " << r.jitter_bitvio_m << " m, lambda " << r.lambda_initial << " -> "
+                        << r.lambda_final << ", updates " << r.updates << ", NIS " << r.mean_nis);
+  CHECK(r.bitvio_se3->ate_trans_m.rmse < r.vo.ate_sim3->ate_trans_m.rmse);
+  CHECK(r.bitvio_se3->ate_trans_m.rmse < r.imu_only_se3->ate_trans_m.rmse);
+  // The target is 1 % of the path (SE(3)); measured 1.5 % on F: open, docs/results.md.
+  CHECK(r.bitvio_se3->ate_trans_m.rmse <= 0.02 * L);
+  CHECK(r.jitter_bitvio_m * 5 <= r.jitter_bitvo_m);
+  CHECK(r.updates >= 10);
+  CHECK(r.mean_nis > 1.0);
+  CHECK(r.mean_nis < 20.0);
+  CHECK(r.warnings.total() - r.warnings.vo_outliers == 0);
+  CHECK(all_finite(r.bitvio));
+  // The report's figures are those of the written trajectories: one pose per
+  // frame from the filter's start.
+  CHECK(r.bitvio.size() == r.imu_only.size());
+  CHECK(r.bitvio_se3->pairs == r.bitvio.size());
+}
+
+TEST_CASE("BIT-VIO: bad IMU samples are counted exactly, repaired or dropped, and the run stays sound",
+          "[pipeline][vio]") {
+  const double duration = 4.0;
+  const pipeline::VioRunResult clean = run("C", duration);
+  sim::Sequence seq = make_sequence("C", duration);
+  pipeline::SimSource inner(seq, "C");
+  FaultySource src(inner);
+  const pipeline::VioRunResult r = pipeline::run_vio(src, pipeline::VioRunOptions{});
+  REQUIRE(src.gap_dropped_);
+  REQUIRE(src.nan_ > 5);
+  REQUIRE(src.spikes_ > 5);
+  REQUIRE(src.dups_ > 5);
+  CHECK(r.warnings.imu_nonfinite == src.nan_);
+  CHECK(r.warnings.imu_spikes == src.spikes_);
+  CHECK(r.warnings.imu_out_of_order == src.dups_);
+  // A NaN sample removes one of the 2.5 ms steps (5 ms: no gap); the 60 ms hole is one gap.
+  CHECK(r.warnings.imu_gaps == 1);
+  CHECK(r.warnings.filter_failures == 0);
+  CHECK(all_finite(r.bitvio));
+  CHECK(all_finite(r.imu_only));
+  REQUIRE(clean.bitvio_se3.has_value());
+  REQUIRE(r.bitvio_se3.has_value());
+  INFO("clean " << clean.bitvio_se3->ate_trans_m.rmse << " m, with faults " << r.bitvio_se3->ate_trans_m.rmse << " m");
+  CHECK(r.bitvio_se3->ate_trans_m.rmse < 1.5 * clean.bitvio_se3->ate_trans_m.rmse + 0.005);
+}
+
+TEST_CASE("BIT-VIO: broken VO covariances are repaired or rejected, with a count", "[pipeline][vio]") {
+  pipeline::VioWarnings w;
+  fusion::Matrix6d S = fusion::Matrix6d::Identity() * 1e-4;
+  S(0, 1) = 2e-5;  // asymmetric
+  std::optional<fusion::Matrix6d> r = pipeline::repair_pose_covariance(S, 2.0, &w);
+  REQUIRE(r);
+  CHECK(((*r) - r->transpose()).norm() == 0.0);
+  CHECK((*r)(0, 1) == Approx(2.0 * 1e-5));  // the mean of the two, scaled
+  CHECK(w.vo_covariance_repaired == 1);
+  // Indefinite: the negative eigenvalue is clamped, the positive ones kept.
+  fusion::Matrix6d N = fusion::Matrix6d::Identity();
+  N(5, 5) = -1.0;
+  r = pipeline::repair_pose_covariance(N, 1.0, &w);
+  REQUIRE(r);
+  Eigen::SelfAdjointEigenSolver<fusion::Matrix6d> es(*r);
+  CHECK(es.eigenvalues().minCoeff() > 0);
+  CHECK(es.eigenvalues().maxCoeff() == Approx(1.0));
+  CHECK((*r)(0, 0) == Approx(1.0));
+  CHECK(w.vo_covariance_repaired == 2);
+  // A valid one passes unchanged (times the scale) and is not counted.
+  r = pipeline::repair_pose_covariance(fusion::Matrix6d::Identity(), 3.0, &w);
+  REQUIRE(r);
+  CHECK(((*r) - 3.0 * fusion::Matrix6d::Identity()).norm() == 0.0);
+  CHECK(w.vo_covariance_repaired == 2);
+  // Non-finite or without any positive direction: rejected.
+  fusion::Matrix6d bad = fusion::Matrix6d::Identity();
+  bad(2, 2) = std::numeric_limits<double>::infinity();
+  CHECK_FALSE(pipeline::repair_pose_covariance(bad, 1.0, &w));
+  CHECK_FALSE(pipeline::repair_pose_covariance(-fusion::Matrix6d::Identity(), 1.0, &w));
+  CHECK(w.vo_covariance_rejected == 2);
+}
+
+TEST_CASE("BIT-VIO: a sequence that starts moving never starts the filter on a wrong scale", "[pipeline][vio]") {
+  // A '+' chain starts at full speed: no still start, so the pipeline tries
+  // the visual-inertial alignment (fusion/vi_align.hpp) on BIT-VO's poses.
+  // BIT-VO's scale wanders by tens of percent within a second, which the
+  // alignment's constant-scale model cannot explain: it must say so
+  // (NotObservable) rather than start the filter, or, if it starts, agree with
+  // BIT-VO's own Sim(3) scale. (On exact poses it recovers lambda to 0.1 %:
+  // tests/test_fusion_vi_align.cpp.)
+  const pipeline::VioRunResult r = run("zigzag+straight", 4.0);
+  REQUIRE(r.vo.ate_sim3.has_value());
+  REQUIRE(r.align_status.has_value());
+  INFO("alignment: " << fusion::to_string(*r.align_status) << ", lambda " << r.lambda_initial << ", BIT-VO Sim(3) scale "
+                     << r.vo.ate_sim3->alignment.s);
+  CHECK(r.init != pipeline::VioInit::Still);
+  if (r.init == pipeline::VioInit::Aligned) {
+    CHECK(r.lambda_initial * r.vo.ate_sim3->alignment.s == Approx(1.0).epsilon(0.3));
+  } else {
+    CHECK(r.init == pipeline::VioInit::None);
+    CHECK(*r.align_status == fusion::ViAlignStatus::NotObservable);
+    CHECK(r.bitvio.empty());
+  }
+  CHECK(all_finite(r.bitvio));
+}
+
+TEST_CASE("BIT-VIO: a source without an IMU is refused by name", "[pipeline][vio]") {
+  class NoImu final : public pipeline::FrameSource {
+   public:
+    bool next(pipeline::SourceFrame&) override { return false; }
+    size_t size() const override { return 0; }
+    dataset::PinholeRadTan camera() const override { return sim::default_camera(); }
+    std::string name() const override { return "no-imu-seq"; }
+    std::optional<pipeline::ImuInfo> imu() const override { return std::nullopt; }
+  } src;
+  CHECK_THROWS_WITH(pipeline::run_vio(src, pipeline::VioRunOptions{}), Catch::Contains("no-imu-seq") && Catch::Contains("no IMU"));
+  pipeline::VioRunOptions bad;
+  bad.relative_interval_s = 0;
+  CHECK_THROWS_WITH(bad.validate(), Catch::Contains("relative_interval_s"));
+  bad = pipeline::VioRunOptions{};
+  bad.imu_check.max_spike_run = 0;
+  CHECK_THROWS_WITH(bad.validate(), Catch::Contains("max_spike_run"));
+}
+
+TEST_CASE("BIT-VIO: the same sequence gives bit-identical trajectories", "[pipeline][vio]") {
+  const pipeline::VioRunResult a = run("D", 3.0), b = run("D", 3.0);
+  REQUIRE(a.bitvio.size() == b.bitvio.size());
+  REQUIRE(a.updates > 0);
+  for (size_t i = 0; i < a.bitvio.size(); ++i) {
+    REQUIRE(a.bitvio[i].t_ns == b.bitvio[i].t_ns);
+    REQUIRE(a.bitvio[i].p_w_b == b.bitvio[i].p_w_b);
+    REQUIRE(a.bitvio[i].q_w_b.coeffs() == b.bitvio[i].q_w_b.coeffs());
+  }
+}

@@ -1,0 +1,55 @@
+// Pieces shared by the bitvio subcommands (tools/bitvio/main.cpp, run.cpp).
+#pragma once
+
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <stdexcept>
+#include <string>
+
+#include "eval/metrics.hpp"
+#include "json.hpp"
+#include "pipeline/source.hpp"
+#include "sim_args.hpp"
+
+namespace bitvio_cli {
+
+using fpsp_cli::Json;
+
+inline Json stats_json(const eval::ErrorStats& s) {
+  Json o = Json::object();
+  o.set("rmse", s.rmse);
+  o.set("mean", s.mean);
+  o.set("median", s.median);
+  o.set("std", s.std);
+  o.set("min", s.min);
+  o.set("max", s.max);
+  o.set("n", static_cast<unsigned long long>(s.n));
+  return o;
+}
+
+inline void write_text(const std::string& path, const std::string& text) {
+  std::ofstream f(path, std::ios::binary | std::ios::trunc);
+  if (!f || !(f << text)) throw std::runtime_error(path + ": cannot write");
+}
+
+// A sequence to run: an EuRoC folder, or a simulator configuration (A..H,
+// circle, file:PATH, ... with the simulator options) rendered in memory into
+// seq_holder. label: what to call it.
+inline std::unique_ptr<pipeline::FrameSource> open_source(const std::string& dataset, const SimArgs& sim,
+                                                   std::unique_ptr<sim::Sequence>& seq_holder, std::string* label) {
+  namespace fs = std::filesystem;
+  if (!dataset.empty() && fs::is_directory(dataset)) {
+    *label = dataset;
+    return std::make_unique<pipeline::EurocSource>(dataset);
+  }
+  if (!dataset.empty() && dataset.rfind("file:", 0) != 0 && dataset.find('/') != std::string::npos)
+    throw std::runtime_error(dataset + ": no such EuRoC folder (or give a simulator trajectory: A..H, circle, file:PATH, ...)");
+  SimArgs a = sim;
+  if (!dataset.empty()) a.trajectory = dataset;  // a simulator configuration: A..H, circle, file:PATH, ...
+  seq_holder = std::make_unique<sim::Sequence>(make_sequence(a));
+  *label = a.real_imu.empty() ? a.trajectory : "real-imu";
+  return std::make_unique<pipeline::SimSource>(*seq_holder, *label);
+}
+
+}  // namespace bitvio_cli

@@ -1,0 +1,295 @@
+#include "run.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <iomanip>
+#include <memory>
+#include <stdexcept>
+
+#include "common.hpp"
+#include "common/progress.hpp"
+#include "eval/trajectory.hpp"
+#include "pipeline/vio_run.hpp"
+#include "sim/suite.hpp"
+
+namespace bitvio_cli {
+namespace {
+
+namespace fs = std::filesystem;
+
+double rot_error_deg(const eval::Pose& gt, const eval::Pose& est) {
+  return gt.q_w_b.angularDistance(est.q_w_b) * 180.0 / 3.14159265358979323846;
+}
+
+// One aligned series for the plots: t, position, translation and rotation error.
+void write_series(const fs::path& file, const eval::EvalResult& r, double t0_s) {
+  std::ofstream f(file);
+  if (!f) throw std::runtime_error(file.string() + ": cannot write");
+  f << "# t_s x y z trans_err_m rot_err_deg\n" << std::setprecision(9);
+  for (size_t i = 0; i < r.pairs; ++i) {
+    const auto& e = r.est_aligned[i].p_w_b;
+    f << r.t_s[i] - t0_s << ' ' << e.x() << ' ' << e.y() << ' ' << e.z() << ' ' << r.ate_trans_series[i] << ' '
+      << rot_error_deg(r.gt_associated[i], r.est_aligned[i]) << '\n';
+  }
+}
+
+// PNG plots with gnuplot (gnuplot-nox): top view against ground truth, and the
+// translation and rotation errors over time of IMU-only, BIT-VO and BIT-VIO.
+// Data and script stay beside the PNGs so the figures can be redrawn.
+void write_plots(const fs::path& dir, const pipeline::VioRunResult& r, const std::string& name) {
+  if (r.vo.groundtruth.empty()) return;
+  const double t0 = static_cast<double>(r.vo.groundtruth.front().t_ns) * 1e-9;
+  {
+    std::ofstream g(dir / "groundtruth.dat");
+    if (!g) throw std::runtime_error((dir / "groundtruth.dat").string() + ": cannot write");
+    g << std::setprecision(9);
+    for (const auto& p : r.vo.groundtruth)
+      g << static_cast<double>(p.t_ns) * 1e-9 - t0 << ' ' << p.p_w_b.x() << ' ' << p.p_w_b.y() << ' ' << p.p_w_b.z() << '\n';
+  }
+  std::string top = "plot 'groundtruth.dat' u 2:3 w l lw 3 lc rgb 'black' t 'ground truth'";
+  std::string trans = "plot ", rot = "plot ";
+  bool any = false;
+  auto add = [&](const std::optional<eval::EvalResult>& e, const char* file, const char* title, const char* colour) {
+    if (!e) return;
+    write_series(dir / file, *e, t0);
+    top += std::string(", '") + file + "' u 2:3 w l lw 1.5 lc rgb '" + colour + "' t '" + title + "'";
+    const std::string sep = any ? ", " : "";
+    trans += sep + "'" + file + "' u 1:5 w l lw 1.5 lc rgb '" + colour + "' t '" + title + "'";
+    rot += sep + "'" + file + "' u 1:6 w l lw 1.5 lc rgb '" + colour + "' t '" + title + "'";
+    any = true;
+  };
+  add(r.imu_only_se3, "imu_only_aligned.dat", "IMU only (SE(3))", "#999999");
+  add(r.vo.ate_sim3, "bitvo_aligned.dat", "BIT-VO (Sim(3))", "#d62728");
+  add(r.bitvio_se3, "bitvio_aligned.dat", "BIT-VIO (SE(3))", "#1f77b4");
+  if (!any) return;
+  // The view is the ground truth's extent (IMU-only may fly off): 30 % margin.
+  double x0 = 1e300, x1 = -1e300, y0 = 1e300, y1 = -1e300;
+  for (const auto& p : r.vo.groundtruth) {
+    x0 = std::min(x0, p.p_w_b.x()), x1 = std::max(x1, p.p_w_b.x());
+    y0 = std::min(y0, p.p_w_b.y()), y1 = std::max(y1, p.p_w_b.y());
+  }
+  const double m = 0.3 * std::max({x1 - x0, y1 - y0, 0.2});
+  std::ofstream gp(dir / "plots.gp");
+  gp << std::setprecision(6) << "set terminal png size 900,700\nset grid\nset key top left\n"
+     << "set output 'trajectory_top.png'\nset title '" << name << ": top view (x-y), aligned to ground truth'\n"
+     << "set xlabel 'x [m]'\nset ylabel 'y [m]'\nset size ratio -1\n"
+     << "set xrange [" << x0 - m << ":" << x1 + m << "]\nset yrange [" << y0 - m << ":" << y1 + m << "]\n"
+     << top << "\n"
+     << "set size noratio\nset autoscale\nset logscale y\nset xlabel 't [s]'\n"
+     << "set output 'error_translation.png'\nset title '" << name << ": translation error'\nset ylabel 'error [m]'\n"
+     << trans << "\n"
+     << "set output 'error_rotation.png'\nset title '" << name << ": rotation error'\nset ylabel 'error [deg]'\n"
+     << rot << "\n";
+  gp.close();
+  const std::string cmd = "cd '" + fs::absolute(dir).string() + "' && gnuplot plots.gp 2>/dev/null";
+  if (std::system(cmd.c_str()) != 0)
+    throw std::runtime_error("gnuplot failed on " + (dir / "plots.gp").string() +
+                             " (is it installed? Debian package gnuplot-nox; --no-plots skips the plots)");
+}
+
+Json ate_json(const std::optional<eval::EvalResult>& e, double length_m, double jitter_m) {
+  Json j = Json::object();
+  if (e) {
+    j.set("rmse", e->ate_trans_m.rmse);
+    j.set("median", e->ate_trans_m.median);
+    j.set("max", e->ate_trans_m.max);
+    j.set("share_of_length", length_m > 0 ? e->ate_trans_m.rmse / length_m : 0.0);
+    j.set("rot_rmse_deg", e->ate_rot_deg.rmse);
+    j.set("scale", e->alignment.s);
+    j.set("poses", static_cast<unsigned long long>(e->pairs));
+  } else {
+    j.set("rmse", Json());  // no figure: no ground truth or too few poses
+    j.set("median", Json());
+  }
+  j.set("jitter", jitter_m);
+  return j;
+}
+
+Json warnings_json(const pipeline::VioWarnings& w) {
+  Json j = Json::object();
+  j.set("imu_nonfinite", static_cast<unsigned long long>(w.imu_nonfinite));
+  j.set("imu_out_of_order", static_cast<unsigned long long>(w.imu_out_of_order));
+  j.set("imu_gaps", static_cast<unsigned long long>(w.imu_gaps));
+  j.set("imu_spikes", static_cast<unsigned long long>(w.imu_spikes));
+  j.set("vo_covariance_repaired", static_cast<unsigned long long>(w.vo_covariance_repaired));
+  j.set("vo_covariance_rejected", static_cast<unsigned long long>(w.vo_covariance_rejected));
+  j.set("vo_outliers", static_cast<unsigned long long>(w.vo_outliers));
+  j.set("vo_gate_bypassed", static_cast<unsigned long long>(w.vo_gate_bypassed));
+  j.set("vo_rejected", static_cast<unsigned long long>(w.vo_rejected));
+  j.set("map_changes", static_cast<unsigned long long>(w.map_changes));
+  j.set("filter_failures", static_cast<unsigned long long>(w.filter_failures));
+  j.set("total", static_cast<unsigned long long>(w.total()));
+  return j;
+}
+
+Json sequence_json(const std::string& name, const pipeline::VioRunResult& r) {
+  const double L = r.vo.path_length_m;
+  Json j = Json::object();
+  j.set("name", name);
+  j.set("length_m", L);
+  j.set("frames", static_cast<unsigned long long>(r.vo.frames));
+  j.set("duration_s", r.sequence_s);
+  Json vo = ate_json(r.vo.ate_sim3, L, r.jitter_bitvo_m);
+  vo.set("align", "sim3");
+  vo.set("tracked", static_cast<unsigned long long>(r.vo.tracked));
+  vo.set("lost", static_cast<unsigned long long>(r.vo.lost));
+  vo.set("maps", r.vo.maps);
+  vo.set("first_pose_s", r.vo.first_pose_s);
+  j.set("bitvo", std::move(vo));
+  Json vio = ate_json(r.bitvio_se3, L, r.jitter_bitvio_m);
+  vio.set("align", "se3");
+  vio.set("sim3", ate_json(r.bitvio_sim3, L, r.jitter_bitvio_m));
+  vio.set("updates", static_cast<unsigned long long>(r.updates));
+  vio.set("mean_nis", r.mean_nis);
+  vio.set("init", pipeline::to_string(r.init));
+  vio.set("filter_start_s", r.filter_start_s);
+  vio.set("fusion_start_s", r.fusion_start_s);
+  vio.set("lambda_initial", r.lambda_initial);
+  vio.set("lambda_final", r.lambda_final);
+  if (r.align_status) vio.set("alignment", fusion::to_string(*r.align_status));
+  j.set("bitvio", std::move(vio));
+  Json imu = ate_json(r.imu_only_se3, L, eval::jitter_m(r.imu_only));
+  imu.set("align", "se3");
+  j.set("imu_only", std::move(imu));
+  j.set("groundtruth_jitter", r.jitter_groundtruth_m);
+  j.set("warnings", warnings_json(r.warnings));
+  Json t = Json::object();
+  t.set("median_frontend_us", r.vo.median_frontend_us);
+  t.set("median_bitvo_us", r.vo.median_host_us);
+  t.set("median_filter_us", r.median_filter_us);
+  t.set("pipeline_s", r.pipeline_s);
+  t.set("pipeline_fps", r.pipeline_s > 0 ? static_cast<double>(r.vo.frames) / r.pipeline_s : 0.0);
+  t.set("realtime_factor", r.pipeline_s > 0 ? r.sequence_s / r.pipeline_s : 0.0);
+  t.set("wall_s", r.wall_s);
+  j.set("timing", std::move(t));
+  return j;
+}
+
+void write_outputs(const fs::path& dir, const std::string& name, const pipeline::VioRunResult& r, bool plots) {
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  if (ec) throw std::runtime_error(dir.string() + ": cannot create (" + ec.message() + ")");
+  eval::write_tum((dir / "bitvo.tum").string(), r.vo.estimate);
+  eval::write_tum((dir / "bitvio.tum").string(), r.bitvio);
+  eval::write_tum((dir / "imu_only.tum").string(), r.imu_only);
+  if (!r.vo.groundtruth.empty()) eval::write_tum((dir / "groundtruth.tum").string(), r.vo.groundtruth);
+  if (plots) write_plots(dir, r, name);
+}
+
+std::ofstream open_frames_csv(const fs::path& dir) {
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  if (ec) throw std::runtime_error(dir.string() + ": cannot create (" + ec.message() + ")");
+  std::ofstream f(dir / "frames.csv");
+  if (!f) throw std::runtime_error((dir / "frames.csv").string() + ": cannot write");
+  f << "t_ns,vo_status,map_id,inliers,vio_valid,fusing,updated,update_status,nis,lambda,x,y,z,frontend_us,bitvo_us,filter_us\n";
+  f << std::setprecision(9);
+  return f;
+}
+
+// One row per frame (docs/results.md).
+void write_frame_row(std::ofstream& f, const pipeline::VioFrame& v) {
+  const bitvo::FrameStats& s = v.vo.stats;
+  const Eigen::Vector3d& p = v.T_w_c.p_w_b;
+  f << s.t_ns << ',' << bitvo::to_string(s.status) << ',' << s.map_id << ',' << s.inliers << ',' << (v.valid ? 1 : 0) << ','
+    << (v.fusing ? 1 : 0) << ',' << (v.updated ? 1 : 0) << ',' << (v.update ? fusion::to_string(*v.update) : "")
+    << ',' << v.nis << ',' << v.lambda << ',' << p.x() << ',' << p.y() << ',' << p.z() << ',' << v.vo.frontend_us << ',' << s.time_us << ','
+    << v.filter_us << '\n';
+}
+
+std::string cell(const std::optional<eval::EvalResult>& e, bool median) {
+  if (!e) return "     -";
+  char b[32];
+  std::snprintf(b, sizeof b, "%6.4f", median ? e->ate_trans_m.median : e->ate_trans_m.rmse);
+  return b;
+}
+
+}  // namespace
+
+void add_run_options(CLI::App* c, RunArgs& a) {
+  c->add_option("DATASET", a.datasets,
+                "EuRoC folders or simulator trajectories (A..H, circle, file:PATH, ...); none: the suite A..H");
+  c->add_option("--out", a.out, "write DIR/<sequence>/{bitvo,bitvio,imu_only,groundtruth}.tum, plots and DIR/report.json")
+      ->type_name("DIR");
+  c->add_option("--mode", a.mode, "fusion of BIT-VO's poses: relative | absolute (default relative)");
+  c->add_option("--relative-interval", a.relative_interval, "s between the two poses of a relative measurement (default 0.1)");
+  c->add_option("--vo-cov-scale", a.vo_covariance_scale,
+                "variance factor on BIT-VO's pose covariance before fusion (default " + std::to_string(a.vo_covariance_scale) + ")");
+  c->add_option("--scale-rw", a.scale_random_walk,
+                "relative random walk of the VO scale [1/sqrt(s)] (default " + std::to_string(a.scale_random_walk) + ")");
+  c->add_option("--noise", a.noise, "emulator noise: off | device (default off)");
+  c->add_flag("--no-progress", a.no_progress, "no progress bar");
+  c->add_flag("--no-plots", a.no_plots, "no PNG plots (no gnuplot needed)");
+  c->add_flag("--json", a.json, "print the report as JSON");
+  add_sim_options(c, a.sim);
+}
+
+int cmd_run(const RunArgs& a) {
+  pipeline::VioRunOptions o;
+  o.mode = pipeline::parse_vio_mode(a.mode);
+  o.relative_interval_s = a.relative_interval;
+  o.vo.noise = a.noise;
+  o.vo_covariance_scale = a.vo_covariance_scale;
+  o.ekf.scale_random_walk = a.scale_random_walk;
+  o.validate();  // bad options fail before any sequence is rendered
+  std::vector<std::string> names = a.datasets;
+  if (names.empty())
+    for (const sim::SuiteEntry& e : sim::suite()) names.push_back(e.name);
+
+  Json seqs = Json::array();
+  std::vector<std::pair<std::string, pipeline::VioRunResult>> done;
+  for (const std::string& d : names) {
+    std::unique_ptr<sim::Sequence> seq;
+    std::string label;
+    std::unique_ptr<pipeline::FrameSource> src = open_source(d, a.sim, seq, &label);
+    const std::string name = src->name();
+    tools_common::Progress progress("bitvio run " + name, src->size());
+    size_t n = 0;
+    std::ofstream frames;
+    if (!a.out.empty()) frames = open_frames_csv(fs::path(a.out) / name);
+    pipeline::VioRunResult r = pipeline::run_vio(*src, o, [&](const pipeline::VioFrame& f) {
+      if (frames.is_open()) write_frame_row(frames, f);
+      if (!a.no_progress) progress.update(++n);
+    });
+    if (!a.no_progress) progress.finish();
+    if (!a.out.empty()) write_outputs(fs::path(a.out) / name, name, r, !a.no_plots);
+    seqs.push(sequence_json(name, r));
+    done.emplace_back(name, std::move(r));
+  }
+  Json report = Json::object();
+  report.set("mode", a.mode);
+  report.set("noise", a.noise);
+  report.set("relative_interval_s", o.relative_interval_s);
+  report.set("sequences", std::move(seqs));
+  const std::string text = report.dump();  // checks every number is finite
+  if (!a.out.empty()) write_text((fs::path(a.out) / "report.json").string(), text + "\n");
+  if (a.json) {
+    std::printf("%s\n", text.c_str());
+    return 0;
+  }
+  std::printf("BIT-VIO (%s fusion, emulator noise %s): ATE RMSE and median in metres, jitter in mm\n", a.mode.c_str(),
+              a.noise.c_str());
+  std::printf("%-10s %8s | %-15s | %-15s %7s | %7s | %-15s | %8s\n", "sequence", "length", "BIT-VO Sim(3)",
+              "BIT-VIO SE(3)", "% path", "Sim(3)", "jitter VO / VIO", "IMU-only");
+  std::printf("%-10s %8s | %7s %7s | %7s %7s %7s | %7s | %7s %7s | %8s\n", "", "m", "rmse", "median", "rmse", "median",
+              "", "rmse", "", "", "rmse");
+  for (const auto& [name, r] : done) {
+    const double L = r.vo.path_length_m;
+    char share[16] = "      -";
+    if (r.bitvio_se3 && L > 0) std::snprintf(share, sizeof share, "%6.2f%%", 100.0 * r.bitvio_se3->ate_trans_m.rmse / L);
+    std::printf("%-10s %8.3f | %7s %7s | %7s %7s %7s | %7s | %7.2f %7.2f | %8s", name.c_str(), L,
+                cell(r.vo.ate_sim3, false).c_str(), cell(r.vo.ate_sim3, true).c_str(), cell(r.bitvio_se3, false).c_str(),
+                cell(r.bitvio_se3, true).c_str(), share, cell(r.bitvio_sim3, false).c_str(), 1e3 * r.jitter_bitvo_m,
+                1e3 * r.jitter_bitvio_m, cell(r.imu_only_se3, false).c_str());
+    if (r.warnings.total()) std::printf("  (%zu warnings)", r.warnings.total());
+    if (r.init == pipeline::VioInit::None) std::printf("  (filter never started)");
+    std::printf("\n");
+  }
+  if (!a.out.empty()) std::printf("report: %s\n", (fs::path(a.out) / "report.json").string().c_str());
+  return 0;
+}
+
+}  // namespace bitvio_cli

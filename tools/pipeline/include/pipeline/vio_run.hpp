@@ -1,0 +1,171 @@
+// The full BIT-VIO pipeline (issue 6): each frame goes through the emulated
+// front end and BIT-VO (pipeline/vo_run.hpp), the IMU samples before it
+// through the iterated EKF (fusion/ekf.hpp), and BIT-VO's pose, with its
+// covariance, updates the filter. An IMU-only twin of the filter, started
+// from the same state and never updated, is the dead-reckoning reference.
+//
+// Conventions (as fusion/ekf.hpp and pipeline/source.hpp): w the filter's
+// world (z up, gravity -z; its origin and yaw are those of the first IMU
+// pose: unobservable, so trajectories are compared after an SE(3)
+// alignment), i the IMU, c the camera, v BIT-VO's vision frame (arbitrary
+// scale). Every output trajectory is a CAMERA trajectory T_w_c = T_w_i T_i_c
+// at the frame stamps (eval::Pose fields p_w_b / q_w_b hold the camera's
+// pose), like BIT-VO's T_v_c and the ground truth. Timestamps int64_t ns.
+//
+// Initialisation (docs/fusion_init.md):
+// - still start: if the IMU is still over the first `still_window_s`, the
+//   filter starts at rest with attitude from gravity and the gyro bias from
+//   the mean rate; it dead-reckons until BIT-VO's first map has covered
+//   `scale_window_s` and `min_scale_motion_m`, then lambda is fitted to the
+//   VO's camera displacements against the filter's (least squares) and
+//   fusion starts;
+// - moving start: visual-inertial alignment (fusion/vi_align.hpp) over the
+//   first VO poses gives lambda, gravity, velocity and the gyro bias.
+// A new BIT-VO map (re-initialisation: a new arbitrary scale) stops fusion
+// and refits lambda against the running filter in the same way.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <string>
+
+#include "eval/metrics.hpp"
+#include "fusion/ekf.hpp"
+#include "fusion/vi_align.hpp"
+#include "pipeline/source.hpp"
+#include "pipeline/vo_run.hpp"
+
+namespace pipeline {
+
+enum class VioMode {
+  Relative,  // seed paper's Algorithm 1: T_v_c(k)^-1 T_v_c(k+m) by stochastic cloning (default)
+  Absolute   // T_v_c itself, with the vision frame's pose in the state (gauge anchored at fusion start)
+};
+const char* to_string(VioMode m);
+VioMode parse_vio_mode(const std::string& s);  // "relative" | "absolute"; throws std::invalid_argument
+
+// Screening of IMU samples before the filter sees them. A spike is a sample
+// outside the sensor's range or jumping from the previous accepted one by
+// more than the jump limits; it is replaced by the previous accepted sample
+// (with its own stamp), unless `max_spike_run` spikes came in a row: then the
+// new level is real (an impact) and accepted.
+struct ImuCheckOptions {
+  double max_acc_m_s2 = 160.0;         // m/s^2, |acc| range (ADIS16448: 18 g), > 0
+  double max_gyro_rad_s = 17.0;        // rad/s, |gyro| range (ADIS16448: 1000 deg/s), > 0
+  double max_acc_jump_m_s2 = 40.0;     // m/s^2, |acc - previous| per sample, > 0
+  double max_gyro_jump_rad_s = 8.0;    // rad/s, |gyro - previous| per sample, > 0
+  int max_spike_run = 3;               // >= 1
+  void validate() const;               // throws std::invalid_argument naming the field
+};
+
+// The filter's options for BIT-VO's poses: EkfOptions' defaults except the
+// scale's random walk, 0.1 / sqrt(s) relative: BIT-VO's scale wanders by
+// tens of percent within a second on the suite (docs/results.md), and a
+// stiffer scale turns that wander into velocity errors.
+fusion::EkfOptions bitvo_ekf_options();
+
+// The visual-inertial alignment's options for BIT-VO (moving start):
+// ViAlignOptions' defaults except BIT-VO's measured position noise (about
+// 5 mm per frame on the suite: its jitter).
+fusion::ViAlignOptions bitvo_align_options();
+
+struct VioRunOptions {
+  VoRunOptions vo;
+  fusion::EkfOptions ekf = bitvo_ekf_options();  // imu noise, p_i_c and gravity_w are replaced by the source's
+  VioMode mode = VioMode::Relative;
+  double relative_interval_s = 0.1;    // s, > 0: time between the two poses of a relative measurement
+  double absolute_interval_s = 0.0;    // s, >= 0: Absolute mode, least time between pose updates (0: every frame)
+  // BIT-VO's covariance is its pixel-noise model (pose_optimizer.hpp); the
+  // variance factor applied before fusion (measured on the suite: docs/results.md).
+  double vo_covariance_scale = 3.0;    // > 0 (relative poses' NEES against the truth is about 3x their dof at 1)
+  double still_window_s = 0.3;         // s, > 0: IMU at the start tested for stillness
+  double scale_window_s = 0.8;         // s, > 0: VO poses of a map (with the filter running) that fix lambda
+  double min_scale_motion_m = 0.1;     // m, > 0: camera path the filter must see over that window
+  double scale_min_rel_sigma = 0.03;   // >= 0: floor of lambda's relative 1-sigma when it is fitted
+  double scale_max_rel_sigma = 0.3;    // > 0: a fit less certain than this waits for more poses
+  // Prior 1-sigmas (IMU frame). A still start couples the tilt to the
+  // accelerometer bias (vio_run.cpp: still_covariance).
+  double still_velocity_sigma = 0.005; // m/s, at rest
+  double still_tilt_sigma = 5e-4;      // rad, floor of the tilt left after the bias coupling (accelerometer noise, tremor)
+  double still_yaw_sigma = 0.01;       // rad, about gravity (the gauge: unobservable)
+  double still_gyro_bias_sigma = 3e-4; // rad/s, floor of the gyro bias from the mean rate (its noise over the window)
+  double gyro_bias_sigma = 0.003;      // rad/s, moving start
+  double acc_bias_sigma = 0.05;        // m/s^2, both starts (not separable from tilt while still)
+  double extrinsic_rotation_sigma = 0.002;  // rad, q_i_c (calibrated)
+  fusion::ViAlignOptions align = bitvo_align_options();  // moving start; extrinsics, IMU noise and gravity are the source's
+  ImuCheckOptions imu_check;
+  void validate() const;               // throws std::invalid_argument naming the field
+};
+
+// Counted warnings: what was rejected or repaired (nothing is dropped silently).
+struct VioWarnings {
+  size_t imu_nonfinite = 0;      // samples with NaN / inf: dropped
+  size_t imu_out_of_order = 0;   // not after the previous sample (duplicates included): dropped
+  size_t imu_gaps = 0;           // steps longer than EkfOptions::max_imu_gap_s: integrated, counted
+  size_t imu_spikes = 0;         // replaced by the previous sample (ImuCheckOptions)
+  size_t vo_covariance_repaired = 0;  // asymmetric or not positive definite: symmetrised / eigenvalues clamped
+  size_t vo_covariance_rejected = 0;  // non-finite: the pose is not fused
+  size_t vo_outliers = 0;        // gated by the filter's Mahalanobis test
+  size_t vo_gate_bypassed = 0;   // applied ungated after a run of outliers
+  size_t vo_rejected = 0;        // other filter refusals (UpdateStatus other than Applied / Outlier)
+  size_t map_changes = 0;        // BIT-VO re-initialisations: fusion paused and lambda refitted
+  size_t filter_failures = 0;    // IMU steps the filter refused (NumericalFailure)
+  size_t total() const;
+};
+
+enum class VioInit { None, Still, Aligned };
+const char* to_string(VioInit i);
+
+struct VioFrame {
+  VoFrame vo;
+  bool valid = false;              // the filter is running (T_w_c, T_w_c_imu_only set)
+  bool fusing = false;             // lambda is known for the current map
+  eval::Pose T_w_c;                // BIT-VIO's camera pose
+  eval::Pose T_w_c_imu_only;       // the IMU-only twin's
+  bool updated = false;            // a pose was fused at this frame
+  std::optional<fusion::UpdateStatus> update;  // of the attempt at this frame, if any
+  double nis = 0;                  // normalised innovation squared r^T S^-1 r of the attempt (6 dof)
+  double lambda = 0;               // vision units per metre
+  double filter_us = 0;            // host time of the filter on this frame (IMU steps and update)
+};
+
+struct VioRunResult {
+  VoRunResult vo;
+  eval::Trajectory bitvio, imu_only;   // camera poses T_w_c at every frame from the filter's start
+  VioInit init = VioInit::None;
+  double filter_start_s = -1;          // s from the first frame: the filter starts
+  double fusion_start_s = -1;          // s from the first frame: the first fused pose
+  double lambda_initial = 0, lambda_final = 0;  // vision units per metre
+  std::optional<fusion::ViAlignStatus> align_status;  // of the last visual-inertial alignment tried (moving start)
+  size_t updates = 0;                  // poses fused
+  // Mean NIS of the fused poses: 6 if BIT-VO's (scaled) covariance matched
+  // its errors as the filter sees them (a consistency check that needs no
+  // ground truth).
+  double mean_nis = 0;
+  VioWarnings warnings;
+  // Against the ground truth (camera trajectory): BIT-VIO and IMU-only with
+  // SE(3) (the filter is metric) and BIT-VIO with Sim(3) too; BIT-VO's is
+  // vo.ate_sim3.
+  std::optional<eval::EvalResult> bitvio_se3, bitvio_sim3, imu_only_se3;
+  double jitter_bitvo_m = 0;           // of the Sim(3)-aligned BIT-VO trajectory
+  double jitter_bitvio_m = 0;
+  double jitter_groundtruth_m = 0;     // the true motion's own second difference (the floor)
+  double median_filter_us = 0;         // per frame
+  double pipeline_s = 0;               // host time in front end + BIT-VO + filter (source excluded)
+  double sequence_s = 0;               // last frame stamp - first
+  double wall_s = 0;                   // everything, rendering / reading the source included
+};
+
+// BIT-VO's covariance made fit for the filter: times `scale`; symmetrised
+// if asymmetric (beyond 1e-9 relative) and its eigenvalues clamped to 1e-9
+// of the largest if not positive definite (counted in w->vo_covariance_repaired);
+// none if non-finite or without a positive eigenvalue (w->vo_covariance_rejected).
+std::optional<fusion::Matrix6d> repair_pose_covariance(const fusion::Matrix6d& S, double scale, VioWarnings* w);
+
+// Runs the whole source (it must have an IMU: std::invalid_argument
+// otherwise); on_frame (if set) sees each frame as it is done.
+VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::function<void(const VioFrame&)>& on_frame = {});
+
+}  // namespace pipeline

@@ -1,0 +1,589 @@
+#include "pipeline/vio_run.hpp"
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <deque>
+#include <stdexcept>
+#include <vector>
+
+#include "fusion/relative.hpp"
+#include "fusion/so3.hpp"
+
+namespace pipeline {
+
+fusion::EkfOptions bitvo_ekf_options() {
+  fusion::EkfOptions o;
+  o.scale_random_walk = 0.1;
+  return o;
+}
+
+fusion::ViAlignOptions bitvo_align_options() {
+  fusion::ViAlignOptions o;
+  o.vo_sigma_p_m = 5e-3;
+  return o;
+}
+
+const char* to_string(VioMode m) { return m == VioMode::Relative ? "relative" : "absolute"; }
+
+VioMode parse_vio_mode(const std::string& s) {
+  if (s == "relative") return VioMode::Relative;
+  if (s == "absolute") return VioMode::Absolute;
+  throw std::invalid_argument("fusion mode must be 'relative' or 'absolute', not '" + s + "'");
+}
+
+const char* to_string(VioInit i) {
+  switch (i) {
+    case VioInit::None: return "none";
+    case VioInit::Still: return "still start";
+    case VioInit::Aligned: return "visual-inertial alignment";
+  }
+  return "?";
+}
+
+size_t VioWarnings::total() const {
+  return imu_nonfinite + imu_out_of_order + imu_gaps + imu_spikes + vo_covariance_repaired + vo_covariance_rejected +
+         vo_outliers + vo_gate_bypassed + vo_rejected + map_changes + filter_failures;
+}
+
+void ImuCheckOptions::validate() const {
+  auto pos = [](double v, const char* name) {
+    if (!(v > 0) || !std::isfinite(v)) throw std::invalid_argument(std::string("ImuCheckOptions: ") + name + " must be > 0");
+  };
+  pos(max_acc_m_s2, "max_acc_m_s2");
+  pos(max_gyro_rad_s, "max_gyro_rad_s");
+  pos(max_acc_jump_m_s2, "max_acc_jump_m_s2");
+  pos(max_gyro_jump_rad_s, "max_gyro_jump_rad_s");
+  if (max_spike_run < 1) throw std::invalid_argument("ImuCheckOptions: max_spike_run must be >= 1");
+}
+
+void VioRunOptions::validate() const {
+  vo.validate();
+  ekf.validate();
+  align.validate();
+  imu_check.validate();
+  auto pos = [](double v, const char* name) {
+    if (!(v > 0) || !std::isfinite(v)) throw std::invalid_argument(std::string("VioRunOptions: ") + name + " must be > 0");
+  };
+  auto nonneg = [](double v, const char* name) {
+    if (!(v >= 0) || !std::isfinite(v)) throw std::invalid_argument(std::string("VioRunOptions: ") + name + " must be >= 0");
+  };
+  pos(relative_interval_s, "relative_interval_s");
+  nonneg(absolute_interval_s, "absolute_interval_s");
+  pos(vo_covariance_scale, "vo_covariance_scale");
+  pos(still_window_s, "still_window_s");
+  pos(scale_window_s, "scale_window_s");
+  pos(min_scale_motion_m, "min_scale_motion_m");
+  nonneg(scale_min_rel_sigma, "scale_min_rel_sigma");
+  pos(scale_max_rel_sigma, "scale_max_rel_sigma");
+  pos(still_velocity_sigma, "still_velocity_sigma");
+  pos(still_tilt_sigma, "still_tilt_sigma");
+  pos(still_yaw_sigma, "still_yaw_sigma");
+  pos(still_gyro_bias_sigma, "still_gyro_bias_sigma");
+  pos(gyro_bias_sigma, "gyro_bias_sigma");
+  pos(acc_bias_sigma, "acc_bias_sigma");
+  pos(extrinsic_rotation_sigma, "extrinsic_rotation_sigma");
+}
+
+namespace {
+
+using Eigen::Quaterniond;
+using Eigen::Vector3d;
+using fusion::ErrorIndex;
+using fusion::Matrix25d;
+using fusion::Matrix6d;
+
+double seconds(int64_t ns) { return static_cast<double>(ns) * 1e-9; }
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
+  return v[v.size() / 2];
+}
+
+bool finite(const fusion::ImuSample& s) { return s.acc.allFinite() && s.gyro.allFinite(); }
+
+// IMU screening (ImuCheckOptions): drops what cannot be used, replaces spikes.
+class ImuScreen {
+ public:
+  ImuScreen(const ImuCheckOptions& o, double max_gap_s, VioWarnings* w) : o_(o), max_gap_s_(max_gap_s), w_(w) {}
+
+  std::optional<fusion::ImuSample> check(const fusion::ImuSample& s) {
+    if (!finite(s)) {
+      ++w_->imu_nonfinite;
+      return std::nullopt;
+    }
+    if (has_last_ && s.t_ns <= last_.t_ns) {
+      ++w_->imu_out_of_order;
+      return std::nullopt;
+    }
+    if (has_last_ && seconds(s.t_ns - last_.t_ns) > max_gap_s_) ++w_->imu_gaps;
+    const bool out_of_range = s.acc.norm() > o_.max_acc_m_s2 || s.gyro.norm() > o_.max_gyro_rad_s;
+    if (out_of_range || (jumps(s) && spike_run_ < o_.max_spike_run)) {
+      ++w_->imu_spikes;
+      ++spike_run_;
+      if (!has_last_) return std::nullopt;  // nothing to hold yet (counted as a spike)
+      last_.t_ns = s.t_ns;
+      return last_;
+    }
+    spike_run_ = 0;
+    last_ = s;
+    has_last_ = true;
+    return s;
+  }
+  // Whether s would pass as it is (no state change): used for the peeked sample.
+  bool plausible(const fusion::ImuSample& s) const {
+    return finite(s) && has_last_ && s.t_ns > last_.t_ns && s.acc.norm() <= o_.max_acc_m_s2 &&
+           s.gyro.norm() <= o_.max_gyro_rad_s && !jumps(s);
+  }
+  bool has_last() const { return has_last_; }
+  const fusion::ImuSample& last() const { return last_; }
+
+ private:
+  bool jumps(const fusion::ImuSample& s) const {
+    return has_last_ && ((s.acc - last_.acc).norm() > o_.max_acc_jump_m_s2 || (s.gyro - last_.gyro).norm() > o_.max_gyro_jump_rad_s);
+  }
+  ImuCheckOptions o_;
+  double max_gap_s_;
+  VioWarnings* w_;
+  bool has_last_ = false;
+  fusion::ImuSample last_;
+  int spike_run_ = 0;
+};
+
+}  // namespace
+
+std::optional<Matrix6d> repair_pose_covariance(const Matrix6d& S, double scale, VioWarnings* w) {
+  if (!S.allFinite()) {
+    ++w->vo_covariance_rejected;
+    return std::nullopt;
+  }
+  Matrix6d C = scale * S;
+  const double mag = C.cwiseAbs().maxCoeff();
+  bool repaired = false;
+  if ((C - C.transpose()).cwiseAbs().maxCoeff() > 1e-9 * std::max(mag, 1e-300)) repaired = true;
+  C = (0.5 * (C + C.transpose())).eval();  // eval: no aliasing of C with its transpose
+  Eigen::SelfAdjointEigenSolver<Matrix6d> es(C);
+  const double floor = std::max(1e-9 * es.eigenvalues().maxCoeff(), 1e-18);
+  if (!(es.eigenvalues().minCoeff() > floor)) {
+    if (!(es.eigenvalues().maxCoeff() > 0)) {  // nothing to keep: no information on the pose
+      ++w->vo_covariance_rejected;
+      return std::nullopt;
+    }
+    const Eigen::Matrix<double, 6, 1> ev = es.eigenvalues().cwiseMax(floor);
+    C = es.eigenvectors() * ev.asDiagonal() * es.eigenvectors().transpose();
+    C = (0.5 * (C + C.transpose())).eval();
+    repaired = true;
+  }
+  if (repaired) ++w->vo_covariance_repaired;
+  return C;
+}
+
+namespace {
+
+struct VoPose {
+  int64_t t_ns = 0;
+  Vector3d p;
+  Quaterniond q;
+  Matrix6d S;
+};
+
+// A VO pose beside the filter's camera pose at the same frame (lambda fit).
+struct ScalePair {
+  VoPose vo;
+  Vector3d p_w_c;
+  Quaterniond q_w_c;
+};
+
+class Vio {
+ public:
+  Vio(const VioRunOptions& o, const ImuInfo& imu) : o_(o), screen_(o.imu_check, o.ekf.max_imu_gap_s, &w_) {
+    o_.ekf.imu = imu.noise;
+    o_.ekf.p_i_c = imu.p_i_c;
+    o_.ekf.gravity_w = imu.gravity_w;
+    o_.align.q_i_c = imu.q_i_c;
+    o_.align.p_i_c = imu.p_i_c;
+    o_.align.gravity_w = imu.gravity_w;
+    o_.align.imu = imu.noise;
+    q_i_c_ = imu.q_i_c;
+    o_.validate();
+    ekf_ = fusion::Ekf(o_.ekf);
+    imu_only_ = ekf_;
+  }
+
+  VioFrame step(const SourceFrame& sf, const VoFrame& vf) {
+    const auto t0 = std::chrono::steady_clock::now();
+    if (!t_first_) t_first_ = sf.t_ns;
+    for (const fusion::ImuSample& raw : sf.imu)
+      if (std::optional<fusion::ImuSample> s = screen_.check(raw)) feed(*s);
+    if (running_) to_frame_time(sf);
+
+    VioFrame out;
+    out.vo = vf;
+    if (vf.stats.pose_valid) fuse(vf, sf, &out);
+    if (running_) {
+      out.valid = true;
+      out.fusing = fusing_;
+      out.lambda = ekf_.state().lambda;
+      out.T_w_c = camera(ekf_.state(), sf.t_ns);
+      out.T_w_c_imu_only = camera(imu_only_.state(), sf.t_ns);
+    }
+    out.filter_us = std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count();
+    return out;
+  }
+
+  VioInit init() const { return init_; }
+  const VioWarnings& warnings() const { return w_; }
+  double filter_start_s() const { return filter_start_s_; }
+  double fusion_start_s() const { return fusion_start_s_; }
+  double lambda_initial() const { return lambda_initial_; }
+  double lambda() const { return ekf_.state().lambda; }
+  size_t updates() const { return updates_; }
+  std::optional<fusion::ViAlignStatus> align_status() const { return align_status_; }
+  double mean_nis() const { return updates_ ? nis_sum_ / static_cast<double>(updates_) : 0.0; }
+
+ private:
+  // The camera pose of a filter state (the state's own q_i_c estimate).
+  eval::Pose camera(const fusion::NominalState& x, int64_t t_ns) const {
+    return eval::Pose{t_ns, x.p_w_i + x.q_w_i * o_.ekf.p_i_c, (x.q_w_i * x.q_i_c).normalized()};
+  }
+
+  void propagate(const fusion::ImuSample& s) {
+    for (fusion::Ekf* f : {&ekf_, &imu_only_})
+      if (f->propagate(s) == fusion::PredictStatus::NumericalFailure) ++w_.filter_failures;
+  }
+
+  // One screened IMU sample.
+  void feed(const fusion::ImuSample& s) {
+    recent_.push_back(s);
+    const int64_t keep = static_cast<int64_t>((o_.align.min_duration_s + 2.0 * o_.align.keyframe_interval_s + 2.0) * 1e9);
+    while (!recent_.empty() && s.t_ns - recent_.front().t_ns > keep) recent_.pop_front();
+    if (running_) {
+      propagate(s);
+      return;
+    }
+    if (init_tried_still_) return;  // waiting for the visual-inertial alignment
+    still_.push_back(s);
+    if (seconds(s.t_ns - still_.front().t_ns) < o_.still_window_s) return;
+    init_tried_still_ = true;
+    const int64_t still_t0 = still_.front().t_ns, still_t1 = still_.back().t_ns;
+    const fusion::GravityAlignment g = fusion::attitude_from_gravity(still_, o_.ekf.gravity_w);
+    still_.clear();
+    if (g.status != fusion::AlignStatus::Ok) return;
+    fusion::NominalState x;
+    x.t_ns = s.t_ns;
+    x.q_w_i = g.q_w_i;
+    x.b_g = g.b_g;
+    x.q_i_c = q_i_c_;
+    start(x, still_covariance(g, seconds(still_t1 - still_t0)), VioInit::Still);
+    propagate(s);  // primes the filters with the rates at their start
+  }
+
+  static double sq(double v) { return v * v; }
+
+  // The prior of a still start. While still, the accelerometer reads
+  // f + b_a with f = R_w_i^T (-g_w), so a tilt error and the accelerometer
+  // bias are one unknown: with the attitude taken from the mean reading and
+  // b_a = 0, the true errors satisfy [f]x dtheta + db_a = 0, i.e.
+  // dtheta = [u]x db_a / |f| (u = f / |f|) across gravity. Left independent,
+  // they would claim a world-acceleration error of |g| sigma_tilt from the
+  // start (and wreck the first VO updates); coupled, the error appears only
+  // as the body turns, as it does in reality. Added: the tilt left by the
+  // accelerometer noise over the window, and the yaw (the gauge) about u.
+  // The gyro bias is the mean rate, known to its noise over the window.
+  Matrix25d still_covariance(const fusion::GravityAlignment& g, double window_s) const {
+    Matrix25d P = base_covariance();
+    const Vector3d f = g.q_w_i.conjugate() * (-o_.ekf.gravity_w);
+    const Vector3d u = f.normalized();
+    const Eigen::Matrix3d A = fusion::skew(u) / f.norm();
+    const Eigen::Matrix3d P_bb = sq(o_.acc_bias_sigma) * Eigen::Matrix3d::Identity();
+    const double T = std::max(window_s, 1e-3);
+    const double tilt_noise = o_.ekf.imu.acc_noise_density / std::sqrt(T) / f.norm();
+    P.block<3, 3>(ErrorIndex::p, ErrorIndex::p) = 1e-6 * Eigen::Matrix3d::Identity();
+    P.block<3, 3>(ErrorIndex::v, ErrorIndex::v) = sq(o_.still_velocity_sigma) * Eigen::Matrix3d::Identity();
+    P.block<3, 3>(ErrorIndex::theta, ErrorIndex::theta) = A * P_bb * A.transpose() +
+                                                          sq(std::max(tilt_noise, o_.still_tilt_sigma)) * Eigen::Matrix3d::Identity() +
+                                                          sq(o_.still_yaw_sigma) * u * u.transpose();
+    P.block<3, 3>(ErrorIndex::theta, ErrorIndex::b_a) = A * P_bb;
+    P.block<3, 3>(ErrorIndex::b_a, ErrorIndex::theta) = (A * P_bb).transpose();
+    P.block<3, 3>(ErrorIndex::b_a, ErrorIndex::b_a) = P_bb;
+    const double bg = std::max(o_.ekf.imu.gyro_noise_density / std::sqrt(T), o_.still_gyro_bias_sigma);
+    P.block<3, 3>(ErrorIndex::b_g, ErrorIndex::b_g) = sq(bg) * Eigen::Matrix3d::Identity();
+    return P;
+  }
+
+  // Biases, extrinsic rotation and the (unused until fitted) vision block.
+  Matrix25d base_covariance() const {
+    Matrix25d P = Matrix25d::Identity();
+    P.block<3, 3>(ErrorIndex::b_g, ErrorIndex::b_g) *= sq(o_.gyro_bias_sigma);
+    P.block<3, 3>(ErrorIndex::b_a, ErrorIndex::b_a) *= sq(o_.acc_bias_sigma);
+    P.block<3, 3>(ErrorIndex::theta_ic, ErrorIndex::theta_ic) *= sq(o_.extrinsic_rotation_sigma);
+    return P;
+  }
+
+  void start(const fusion::NominalState& x, const Matrix25d& P, VioInit how) {
+    if (ekf_.initialize(x, P) != fusion::InitStatus::Ok) {
+      ++w_.filter_failures;
+      return;
+    }
+    imu_only_ = ekf_;
+    running_ = true;
+    init_ = how;
+    filter_start_s_ = seconds(x.t_ns - *t_first_);
+  }
+
+  // Brings both filters to the frame's stamp, interpolating the rates
+  // between the last sample and the next one (held if that one is unusable).
+  void to_frame_time(const SourceFrame& sf) {
+    if (!screen_.has_last() || ekf_.state().t_ns >= sf.t_ns) return;
+    const fusion::ImuSample& a = screen_.last();
+    if (a.t_ns >= sf.t_ns) return;
+    fusion::ImuSample m{sf.t_ns, a.acc, a.gyro};
+    if (sf.imu_next && screen_.plausible(*sf.imu_next)) {
+      const fusion::ImuSample& b = *sf.imu_next;
+      const double u = static_cast<double>(sf.t_ns - a.t_ns) / static_cast<double>(b.t_ns - a.t_ns);
+      m.acc = (1 - u) * a.acc + u * b.acc;
+      m.gyro = (1 - u) * a.gyro + u * b.gyro;
+    }
+    propagate(m);
+  }
+
+  void fuse(const VoFrame& vf, const SourceFrame& sf, VioFrame* out) {
+    const bitvo::FrameStats& st = vf.stats;
+    const std::optional<Matrix6d> S = repair_pose_covariance(st.covariance, o_.vo_covariance_scale, &w_);
+    if (!S) return;
+    const VoPose cur{st.t_ns, st.T_v_c.p, st.T_v_c.q, *S};
+    if (st.map_id != map_id_) {
+      if (fusing_) ++w_.map_changes;
+      map_id_ = st.map_id;
+      fusing_ = false;
+      ekf_.drop_clone();
+      scale_.clear();
+      align_.clear();
+    }
+    if (!running_) {
+      if (init_tried_still_) try_align(cur, sf);
+      return;
+    }
+    if (!fusing_) {
+      const fusion::NominalState& x = ekf_.state();
+      scale_.push_back(ScalePair{cur, x.p_w_i + x.q_w_i * o_.ekf.p_i_c, (x.q_w_i * x.q_i_c).normalized()});
+      if (fit_scale()) begin_fusion(cur);
+      return;
+    }
+    if (o_.mode == VioMode::Relative) {
+      if (seconds(cur.t_ns - ref_.t_ns) < o_.relative_interval_s - 1e-6) return;
+      Vector3d p_z;
+      Quaterniond q_z;
+      Matrix6d S_z;
+      fusion::relative_pose(ref_.p, ref_.q, ref_.S, cur.p, cur.q, cur.S, &p_z, &q_z, &S_z);
+      out->update = ekf_.update_relative(p_z, q_z, S_z, true);
+      ref_ = cur;
+      if (*out->update != fusion::UpdateStatus::Applied && !ekf_.clone_pose()) ++w_.filter_failures;
+    } else {
+      if (seconds(cur.t_ns - ref_.t_ns) < o_.absolute_interval_s - 1e-6) return;
+      out->update = ekf_.update_pose(cur.t_ns, cur.p, cur.q, cur.S);
+      ref_ = cur;
+    }
+    count(out);
+  }
+
+  void count(VioFrame* out) {
+    out->nis = ekf_.last_update().mahalanobis_sq;
+    switch (*out->update) {
+      case fusion::UpdateStatus::Applied:
+        out->updated = true;
+        ++updates_;
+        nis_sum_ += out->nis;
+        if (fusion_start_s_ < 0) fusion_start_s_ = seconds(out->vo.stats.t_ns - *t_first_);
+        if (ekf_.last_update().gate_bypassed) ++w_.vo_gate_bypassed;
+        break;
+      case fusion::UpdateStatus::Outlier: ++w_.vo_outliers; break;
+      default: ++w_.vo_rejected; break;
+    }
+  }
+
+  // Lambda by least squares over the buffered pairs: the VO's camera
+  // displacements d_v (in the earlier camera's frame, vision units) against
+  // the filter's d_m (same, metres), d_v = lambda d_m, pairs about
+  // relative_interval_s apart and not overlapping.
+  bool fit_scale() {
+    const ScalePair& f = scale_.front();
+    const ScalePair& l = scale_.back();
+    if (seconds(l.vo.t_ns - f.vo.t_ns) < o_.scale_window_s) return false;
+    double path = 0;
+    for (size_t k = 1; k < scale_.size(); ++k) path += (scale_[k].p_w_c - scale_[k - 1].p_w_c).norm();
+    if (path < o_.min_scale_motion_m) return trim_scale();
+    std::vector<Vector3d> dv, dm;
+    for (size_t i = 0, j = 1; j < scale_.size(); ++j) {
+      if (seconds(scale_[j].vo.t_ns - scale_[i].vo.t_ns) < o_.relative_interval_s - 1e-6) continue;
+      dv.push_back(scale_[i].vo.q.conjugate() * (scale_[j].vo.p - scale_[i].vo.p));
+      dm.push_back(scale_[i].q_w_c.conjugate() * (scale_[j].p_w_c - scale_[i].p_w_c));
+      i = j;
+    }
+    double num = 0, den = 0;
+    for (size_t k = 0; k < dv.size(); ++k) {
+      num += dv[k].dot(dm[k]);
+      den += dm[k].squaredNorm();
+    }
+    if (dv.size() < 3 || !(den > 0) || !(num > 0)) return trim_scale();
+    const double lambda = num / den;
+    double res = 0;
+    for (size_t k = 0; k < dv.size(); ++k) res += (dv[k] - lambda * dm[k]).squaredNorm();
+    const double rel = std::sqrt(res / (3.0 * static_cast<double>(dv.size()) - 1.0) / den) / lambda;
+    if (!std::isfinite(rel) || rel > o_.scale_max_rel_sigma) return trim_scale();
+    fusion::NominalState x = ekf_.state();
+    Matrix25d P = ekf_.covariance();
+    x.lambda = lambda;
+    P.row(ErrorIndex::lambda).setZero();
+    P.col(ErrorIndex::lambda).setZero();
+    P(ErrorIndex::lambda, ErrorIndex::lambda) = sq(std::max(rel, o_.scale_min_rel_sigma) * lambda);
+    if (o_.mode == VioMode::Absolute) anchor_vision(l.vo, &x, &P);
+    if (ekf_.initialize(x, P) != fusion::InitStatus::Ok) {
+      ++w_.filter_failures;
+      return trim_scale();
+    }
+    if (lambda_initial_ == 0) lambda_initial_ = lambda;
+    return true;
+  }
+
+  // Keeps the scale window from growing without bound while it waits.
+  bool trim_scale() {
+    while (scale_.size() > 2 && seconds(scale_.back().vo.t_ns - scale_.front().vo.t_ns) > 3.0 * o_.scale_window_s)
+      scale_.pop_front();
+    return false;
+  }
+
+  // Absolute mode: the vision frame placed so that the filter predicts the
+  // current VO pose exactly; its position and yaw are the gauge (anchored),
+  // its roll and pitch keep the filter's attitude uncertainty.
+  void anchor_vision(const VoPose& cur, fusion::NominalState* x, Matrix25d* P) const {
+    const Quaterniond q_w_c = (x->q_w_i * x->q_i_c).normalized();
+    x->q_w_v = (q_w_c * cur.q.conjugate()).normalized();
+    x->p_w_v = x->p_w_i + x->q_w_i * o_.ekf.p_i_c - x->q_w_v * (cur.p / x->lambda);
+    for (int b : {ErrorIndex::p_wv, ErrorIndex::theta_wv}) {
+      P->middleRows(b, 3).setZero();
+      P->middleCols(b, 3).setZero();
+    }
+    P->block<3, 3>(ErrorIndex::theta_wv, ErrorIndex::theta_wv) = P->block<3, 3>(ErrorIndex::theta, ErrorIndex::theta);
+    *P = fusion::anchor_gauge(*x, *P, o_.ekf.gravity_w, 1e-6);
+  }
+
+  void begin_fusion(const VoPose& cur) {
+    fusing_ = true;
+    ref_ = cur;
+    scale_.clear();
+    if (o_.mode == VioMode::Relative && !ekf_.clone_pose()) ++w_.filter_failures;
+  }
+
+  // Moving start: visual-inertial alignment over the first VO poses of a map.
+  void try_align(const VoPose& cur, const SourceFrame& sf) {
+    align_.push_back(fusion::VisualPose{cur.t_ns, cur.p, cur.q});
+    if (seconds(align_.back().t_ns - align_.front().t_ns) < o_.align.min_duration_s) return;
+    // The samples so far and the next one (peeked), which brackets this frame.
+    std::vector<fusion::ImuSample> imu(recent_.begin(), recent_.end());
+    if (sf.imu_next && screen_.plausible(*sf.imu_next)) imu.push_back(*sf.imu_next);
+    const fusion::ViAlignment a = fusion::align_visual_inertial(align_, imu, o_.align);
+    align_status_ = a.status;
+    if (a.status != fusion::ViAlignStatus::Ok) {
+      // Not enough motion yet: slide the window (bounded) and try again later.
+      while (align_.size() > 2 && seconds(align_.back().t_ns - align_.front().t_ns) > 3.0 * o_.align.min_duration_s)
+        align_.erase(align_.begin());
+      return;
+    }
+    Matrix25d P = base_covariance();
+    P.block<3, 3>(ErrorIndex::p, ErrorIndex::p) = 1e-6 * Eigen::Matrix3d::Identity();
+    P.block<3, 3>(ErrorIndex::v, ErrorIndex::v) = sq(std::max(a.v_sigma, o_.still_velocity_sigma)) * Eigen::Matrix3d::Identity();
+    P.block<3, 3>(ErrorIndex::theta, ErrorIndex::theta) =
+        sq(std::max(a.tilt_sigma, o_.still_tilt_sigma)) * Eigen::Matrix3d::Identity();
+    P(ErrorIndex::lambda, ErrorIndex::lambda) = sq(std::max(a.lambda_rel_sigma, o_.scale_min_rel_sigma) * a.lambda);
+    start(a.state, P, VioInit::Aligned);
+    if (!running_) return;
+    // Re-propagate from the alignment's last keyframe to this frame.
+    for (const fusion::ImuSample& s : recent_)
+      if (s.t_ns >= a.state.t_ns) propagate(s);
+    to_frame_time(sf);
+    if (o_.mode == VioMode::Absolute) {
+      fusion::NominalState x = ekf_.state();
+      Matrix25d Pn = ekf_.covariance();
+      anchor_vision(cur, &x, &Pn);
+      if (ekf_.initialize(x, Pn) != fusion::InitStatus::Ok) ++w_.filter_failures;
+    }
+    lambda_initial_ = a.lambda;
+    align_.clear();
+    begin_fusion(cur);
+  }
+
+  VioRunOptions o_;
+  VioWarnings w_;
+  ImuScreen screen_;
+  Quaterniond q_i_c_;
+  fusion::Ekf ekf_, imu_only_;
+  bool running_ = false, fusing_ = false, init_tried_still_ = false;
+  VioInit init_ = VioInit::None;
+  std::optional<int64_t> t_first_;
+  std::vector<fusion::ImuSample> still_;
+  std::deque<fusion::ImuSample> recent_;
+  std::vector<fusion::VisualPose> align_;
+  std::deque<ScalePair> scale_;
+  int map_id_ = -1;
+  VoPose ref_;  // the VO pose of the clone (Relative) or of the last update (Absolute)
+  double filter_start_s_ = -1, fusion_start_s_ = -1, lambda_initial_ = 0;
+  size_t updates_ = 0;
+  double nis_sum_ = 0;
+  std::optional<fusion::ViAlignStatus> align_status_;
+};
+
+}  // namespace
+
+VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::function<void(const VioFrame&)>& on_frame) {
+  o.validate();
+  const std::optional<ImuInfo> imu = src.imu();
+  if (!imu) throw std::invalid_argument(src.name() + ": the sequence has no IMU (BIT-VIO needs one; bitvio vo runs BIT-VO alone)");
+  const auto wall0 = std::chrono::steady_clock::now();
+  VoRunner vo(src.camera(), o.vo);
+  Vio vio(o, *imu);
+  VioRunResult r;
+  SourceFrame sf;
+  std::vector<double> filter_us;
+  std::optional<int64_t> t0, t1;
+  while (src.next(sf)) {
+    const VoFrame vf = vo.process(sf);
+    const VioFrame f = vio.step(sf, vf);
+    if (!t0) t0 = sf.t_ns;
+    t1 = sf.t_ns;
+    filter_us.push_back(f.filter_us);
+    r.pipeline_s += (vf.frontend_us + vf.stats.time_us + f.filter_us) * 1e-6;
+    if (f.valid) {
+      r.bitvio.push_back(f.T_w_c);
+      r.imu_only.push_back(f.T_w_c_imu_only);
+    }
+    if (on_frame) on_frame(f);
+  }
+  r.vo = vo.result();
+  r.init = vio.init();
+  r.filter_start_s = vio.filter_start_s();
+  r.fusion_start_s = vio.fusion_start_s();
+  r.lambda_initial = vio.lambda_initial();
+  r.lambda_final = vio.lambda();
+  r.updates = vio.updates();
+  r.mean_nis = vio.mean_nis();
+  r.align_status = vio.align_status();
+  r.warnings = vio.warnings();
+  r.median_filter_us = median(filter_us);
+  if (t0) r.sequence_s = seconds(*t1 - *t0);
+  const eval::Trajectory& gt = r.vo.groundtruth;
+  r.bitvio_se3 = try_evaluate(gt, r.bitvio, eval::Alignment::SE3);
+  r.bitvio_sim3 = try_evaluate(gt, r.bitvio, eval::Alignment::Sim3);
+  r.imu_only_se3 = try_evaluate(gt, r.imu_only, eval::Alignment::SE3);
+  if (r.vo.ate_sim3) r.jitter_bitvo_m = eval::jitter_m(r.vo.ate_sim3->est_aligned);
+  r.jitter_bitvio_m = eval::jitter_m(r.bitvio);
+  r.jitter_groundtruth_m = eval::jitter_m(gt);
+  r.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
+  return r;
+}
+
+}  // namespace pipeline
