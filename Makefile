@@ -18,7 +18,7 @@ build: configure
 
 demo: build
 	./$(BUILD)/tools/fpsp demo
-	./$(BUILD)/tools/bitvio vo F
+	./$(BUILD)/tools/bitvio run --out $(BUILD)/demo-run
 
 test: build
 	cd $(BUILD) && ctest --output-on-failure -j $(JOBS)

@@ -1,12 +1,16 @@
-// Host-side benchmarks (docs/performance.md): the simulator's renderer and
+// Host-side benchmarks (docs/performance.md): the simulator's renderer,
 // BIT-VO per frame on recorded readouts (the emulated front end runs once,
-// in the set-up, and is not timed).
+// in the set-up, and is not timed), the filter's IMU step and updates, and
+// the whole BIT-VIO pipeline (emulator included) on a suite sequence.
 #include <benchmark/benchmark.h>
 
 #include <algorithm>
 #include <vector>
 
 #include "bitvo/odometry.hpp"
+#include "fusion/ekf.hpp"
+#include "fusion/relative.hpp"
+#include "pipeline/vio_run.hpp"
 #include "fpsp/device.hpp"
 #include "kernels/front_end.hpp"
 #include "sim/sequence.hpp"
@@ -63,8 +67,90 @@ void BM_bitvo_sequence(benchmark::State& st) {
   st.counters["frames"] = static_cast<double>(frames.size());
 }
 
+// A filter moving at 0.5 m/s, turning slowly, ready for updates.
+fusion::Ekf moving_filter() {
+  fusion::Ekf ekf;
+  fusion::NominalState x;
+  x.v_w_i = Eigen::Vector3d(0.5, 0.0, 0.0);
+  x.lambda = 0.3;
+  fusion::Matrix25d P = fusion::Matrix25d::Identity() * 1e-4;
+  ekf.initialize(x, P);
+  return ekf;
+}
+
+fusion::ImuSample sample(int64_t k) {
+  return fusion::ImuSample{k * 2'500'000, Eigen::Vector3d(0.1, 0.0, 9.81), Eigen::Vector3d(0.0, 0.0, 0.2)};
+}
+
+// One IMU step (400 Hz): mean, F, Qd and the covariance (and a clone's cross-covariance).
+void BM_ekf_propagate(benchmark::State& st) {
+  fusion::Ekf ekf = moving_filter();
+  if (st.range(0)) ekf.clone_pose();
+  int64_t k = 1;
+  for (auto _ : st) benchmark::DoNotOptimize(ekf.propagate(sample(k++)));
+}
+
+// One iterated relative update (stochastic clone), as bitvio run applies at 10 Hz.
+void BM_ekf_update_relative(benchmark::State& st) {
+  fusion::Ekf base = moving_filter();
+  base.clone_pose();
+  for (int k = 1; k <= 40; ++k) base.propagate(sample(k));
+  const fusion::Matrix6d R = fusion::Matrix6d::Identity() * 1e-6;
+  Eigen::Vector3d p;
+  Eigen::Quaterniond q;
+  fusion::measure_relative(base.clone(), base.state(), base.options().p_i_c, &p, &q);
+  p += Eigen::Vector3d(1e-3, -2e-3, 5e-4);  // a residual to iterate on
+  for (auto _ : st) {
+    st.PauseTiming();
+    fusion::Ekf ekf = base;
+    st.ResumeTiming();
+    benchmark::DoNotOptimize(ekf.update_relative(p, q, R));
+  }
+}
+
+// One iterated absolute pose update.
+void BM_ekf_update_pose(benchmark::State& st) {
+  fusion::Ekf base = moving_filter();
+  for (int k = 1; k <= 40; ++k) base.propagate(sample(k));
+  Eigen::Vector3d p;
+  Eigen::Quaterniond q;
+  fusion::measure_pose(base.state(), base.options().p_i_c, &p, &q);
+  p += Eigen::Vector3d(1e-3, -2e-3, 5e-4);
+  const fusion::Matrix6d R = fusion::Matrix6d::Identity() * 1e-6;
+  for (auto _ : st) {
+    st.PauseTiming();
+    fusion::Ekf ekf = base;
+    st.ResumeTiming();
+    benchmark::DoNotOptimize(ekf.update_pose(base.state().t_ns, p, q, R));
+  }
+}
+
+// The whole pipeline on suite F: render (not counted), emulated front end,
+// BIT-VO and the filter. Counters: pipeline frames per second of host time
+// and the real-time factor (sequence time / pipeline time).
+void BM_vio_pipeline(benchmark::State& st) {
+  double fps = 0, rtf = 0, wall_fps = 0;
+  for (auto _ : st) {
+    sim::SequenceOptions so;
+    so.duration_s = sim::path_from_spec("F")->duration();
+    sim::Sequence seq(sim::path_from_spec("F"), so);
+    pipeline::SimSource src(seq, "F");
+    const pipeline::VioRunResult r = pipeline::run_vio(src, pipeline::VioRunOptions{});
+    fps = static_cast<double>(r.vo.frames) / r.pipeline_s;
+    rtf = r.sequence_s / r.pipeline_s;
+    wall_fps = static_cast<double>(r.vo.frames) / r.wall_s;
+  }
+  st.counters["pipeline_frames_per_s"] = fps;
+  st.counters["realtime_factor_at_300fps"] = rtf;
+  st.counters["wall_frames_per_s_incl_render"] = wall_fps;
+}
+
 }  // namespace
 
+BENCHMARK(BM_ekf_propagate)->Arg(0)->Arg(1);
+BENCHMARK(BM_ekf_update_relative);
+BENCHMARK(BM_ekf_update_pose);
+BENCHMARK(BM_vio_pipeline)->Unit(benchmark::kMillisecond)->Iterations(1);
 BENCHMARK(BM_render)->UseRealTime();
 BENCHMARK(BM_bitvo_sequence)->Unit(benchmark::kMillisecond)->Iterations(3);
 BENCHMARK_MAIN();

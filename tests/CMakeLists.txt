@@ -126,6 +126,10 @@ catch_discover_tests(test_pipeline_vio)
 add_test(NAME cli_bitvio_vo
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/test_bitvio_vo.sh $<TARGET_FILE:bitvio_cli>
                  $<TARGET_FILE:fpsp_cli_check> ${PROJECT_SOURCE_DIR})
+# bitvio run end to end (tests/cli/test_bitvio_run.sh).
+add_test(NAME cli_bitvio_run
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/test_bitvio_run.sh $<TARGET_FILE:bitvio_cli>
+                 $<TARGET_FILE:fpsp_cli_check> ${PROJECT_SOURCE_DIR})
 
 # The iterated EKF (fusion/, docs/fusion.md): every tests/test_fusion_*.cpp.
 file(GLOB FUSION_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_fusion_*.cpp)

@@ -150,6 +150,7 @@ Json sequence_json(const std::string& name, const pipeline::VioRunResult& r) {
   vio.set("lambda_initial", r.lambda_initial);
   vio.set("lambda_final", r.lambda_final);
   if (r.align_status) vio.set("alignment", fusion::to_string(*r.align_status));
+  vio.set("realignments", static_cast<unsigned long long>(r.realignments));
   j.set("bitvio", std::move(vio));
   Json imu = ate_json(r.imu_only_se3, L, eval::jitter_m(r.imu_only));
   imu.set("align", "se3");
@@ -220,6 +221,8 @@ void add_run_options(CLI::App* c, RunArgs& a) {
                 "variance factor on BIT-VO's pose covariance before fusion (default " + std::to_string(a.vo_covariance_scale) + ")");
   c->add_option("--scale-rw", a.scale_random_walk,
                 "relative random walk of the VO scale [1/sqrt(s)] (default " + std::to_string(a.scale_random_walk) + ")");
+  c->add_option("--scale-window", a.scale_window,
+                "s of BIT-VO poses (of each map) that fix the scale before fusion (default " + std::to_string(a.scale_window) + ")");
   c->add_option("--noise", a.noise, "emulator noise: off | device (default off)");
   c->add_flag("--no-progress", a.no_progress, "no progress bar");
   c->add_flag("--no-plots", a.no_plots, "no PNG plots (no gnuplot needed)");
@@ -234,8 +237,10 @@ int cmd_run(const RunArgs& a) {
   o.vo.noise = a.noise;
   o.vo_covariance_scale = a.vo_covariance_scale;
   o.ekf.scale_random_walk = a.scale_random_walk;
+  o.scale_window_s = a.scale_window;
   o.validate();  // bad options fail before any sequence is rendered
   std::vector<std::string> names = a.datasets;
+  if (names.empty() && !a.sim.real_imu.empty()) names.push_back("");  // the real-IMU sequence alone
   if (names.empty())
     for (const sim::SuiteEntry& e : sim::suite()) names.push_back(e.name);
 

@@ -25,6 +25,7 @@ struct RunArgs {
   double relative_interval = pipeline_defaults().relative_interval_s;       // s
   double vo_covariance_scale = pipeline_defaults().vo_covariance_scale;     // variance factor
   double scale_random_walk = pipeline_defaults().ekf.scale_random_walk;     // 1/sqrt(s), relative
+  double scale_window = pipeline_defaults().scale_window_s;                 // s
   bool no_progress = false, json = false, no_plots = false;
   SimArgs sim;
 };

@@ -77,6 +77,7 @@ void VioRunOptions::validate() const {
   pos(still_window_s, "still_window_s");
   pos(scale_window_s, "scale_window_s");
   pos(min_scale_motion_m, "min_scale_motion_m");
+  pos(max_dead_reckoning_s, "max_dead_reckoning_s");
   nonneg(scale_min_rel_sigma, "scale_min_rel_sigma");
   pos(scale_max_rel_sigma, "scale_max_rel_sigma");
   pos(still_velocity_sigma, "still_velocity_sigma");
@@ -97,12 +98,6 @@ using fusion::Matrix25d;
 using fusion::Matrix6d;
 
 double seconds(int64_t ns) { return static_cast<double>(ns) * 1e-9; }
-
-double median(std::vector<double> v) {
-  if (v.empty()) return 0;
-  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
-  return v[v.size() / 2];
-}
 
 bool finite(const fusion::ImuSample& s) { return s.acc.allFinite() && s.gyro.allFinite(); }
 
@@ -243,6 +238,7 @@ class Vio {
   double lambda() const { return ekf_.state().lambda; }
   size_t updates() const { return updates_; }
   std::optional<fusion::ViAlignStatus> align_status() const { return align_status_; }
+  size_t realignments() const { return realignments_; }
   double mean_nis() const { return updates_ ? nis_sum_ / static_cast<double>(updates_) : 0.0; }
 
  private:
@@ -332,6 +328,7 @@ class Vio {
     imu_only_ = ekf_;
     running_ = true;
     init_ = how;
+    last_constrained_ns_ = x.t_ns;
     filter_start_s_ = seconds(x.t_ns - *t_first_);
   }
 
@@ -365,7 +362,16 @@ class Vio {
       align_.clear();
     }
     if (!running_) {
-      if (init_tried_still_) try_align(cur, sf);
+      if (init_tried_still_) try_align(cur, sf, false);
+      return;
+    }
+    // Decided at the first pose of the map's scale window.
+    if (!fusing_ && scale_.empty() && align_.empty())
+      realign_ = seconds(cur.t_ns - last_constrained_ns_) > o_.max_dead_reckoning_s;
+    if (!fusing_ && realign_) {
+      // The filter has dead-reckoned too long for its velocity to anchor a
+      // scale fit (accelerometer bias): align afresh from the VO and the IMU.
+      try_align(cur, sf, true);
       return;
     }
     if (!fusing_) {
@@ -397,6 +403,7 @@ class Vio {
       case fusion::UpdateStatus::Applied:
         out->updated = true;
         ++updates_;
+        last_constrained_ns_ = out->vo.stats.t_ns;
         nis_sum_ += out->nis;
         if (fusion_start_s_ < 0) fusion_start_s_ = seconds(out->vo.stats.t_ns - *t_first_);
         if (ekf_.last_update().gate_bypassed) ++w_.vo_gate_bypassed;
@@ -479,8 +486,10 @@ class Vio {
     if (o_.mode == VioMode::Relative && !ekf_.clone_pose()) ++w_.filter_failures;
   }
 
-  // Moving start: visual-inertial alignment over the first VO poses of a map.
-  void try_align(const VoPose& cur, const SourceFrame& sf) {
+  // Visual-inertial alignment over the first VO poses of a map: the moving
+  // start, or (restart) a filter that dead-reckoned too long, which is
+  // re-initialised from it (the IMU-only twin keeps running as it was).
+  void try_align(const VoPose& cur, const SourceFrame& sf, bool restart) {
     align_.push_back(fusion::VisualPose{cur.t_ns, cur.p, cur.q});
     if (seconds(align_.back().t_ns - align_.front().t_ns) < o_.align.min_duration_s) return;
     // The samples so far and the next one (peeked), which brackets this frame.
@@ -500,8 +509,18 @@ class Vio {
     P.block<3, 3>(ErrorIndex::theta, ErrorIndex::theta) =
         sq(std::max(a.tilt_sigma, o_.still_tilt_sigma)) * Eigen::Matrix3d::Identity();
     P(ErrorIndex::lambda, ErrorIndex::lambda) = sq(std::max(a.lambda_rel_sigma, o_.scale_min_rel_sigma) * a.lambda);
-    start(a.state, P, VioInit::Aligned);
-    if (!running_) return;
+    if (restart) {
+      fusion::NominalState x = a.state;
+      x.b_a = ekf_.state().b_a;
+      if (ekf_.initialize(x, P) != fusion::InitStatus::Ok) {
+        ++w_.filter_failures;
+        return;
+      }
+      ++realignments_;
+    } else {
+      start(a.state, P, VioInit::Aligned);
+      if (!running_) return;
+    }
     // Re-propagate from the alignment's last keyframe to this frame.
     for (const fusion::ImuSample& s : recent_)
       if (s.t_ns >= a.state.t_ns) propagate(s);
@@ -535,6 +554,9 @@ class Vio {
   size_t updates_ = 0;
   double nis_sum_ = 0;
   std::optional<fusion::ViAlignStatus> align_status_;
+  int64_t last_constrained_ns_ = 0;  // the filter's start or its last fused pose
+  size_t realignments_ = 0;
+  bool realign_ = false;  // this map is aligned afresh, not scale-fitted
 };
 
 }  // namespace
@@ -572,8 +594,9 @@ VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::functi
   r.updates = vio.updates();
   r.mean_nis = vio.mean_nis();
   r.align_status = vio.align_status();
+  r.realignments = vio.realignments();
   r.warnings = vio.warnings();
-  r.median_filter_us = median(filter_us);
+  r.median_filter_us = eval::stats_of(filter_us).median;
   if (t0) r.sequence_s = seconds(*t1 - *t0);
   const eval::Trajectory& gt = r.vo.groundtruth;
   r.bitvio_se3 = try_evaluate(gt, r.bitvio, eval::Alignment::SE3);

@@ -10,15 +10,6 @@
 #include "fpsp/noise.hpp"
 
 namespace pipeline {
-namespace {
-
-double median(std::vector<double> v) {
-  if (v.empty()) return 0;
-  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
-  return v[v.size() / 2];
-}
-
-}  // namespace
 
 void VoRunOptions::validate() const {
   front_end.validate();
@@ -90,8 +81,8 @@ VoFrame VoRunner::process(const SourceFrame& sf) {
 
 VoRunResult VoRunner::result() const {
   VoRunResult r = r_;
-  r.median_host_us = median(host_us_);
-  r.median_frontend_us = median(fe_us_);
+  r.median_host_us = eval::stats_of(host_us_).median;
+  r.median_frontend_us = eval::stats_of(fe_us_).median;
   r.ate_sim3 = try_evaluate(r.groundtruth, r.estimate, eval::Alignment::Sim3);
   return r;
 }

@@ -22,7 +22,9 @@
 // - moving start: visual-inertial alignment (fusion/vi_align.hpp) over the
 //   first VO poses gives lambda, gravity, velocity and the gyro bias.
 // A new BIT-VO map (re-initialisation: a new arbitrary scale) stops fusion
-// and refits lambda against the running filter in the same way.
+// and refits lambda against the running filter in the same way, unless the
+// filter has dead-reckoned longer than max_dead_reckoning_s: then it is
+// re-initialised by the alignment.
 #pragma once
 
 #include <cstddef>
@@ -83,6 +85,11 @@ struct VioRunOptions {
   double still_window_s = 0.3;         // s, > 0: IMU at the start tested for stillness
   double scale_window_s = 0.8;         // s, > 0: VO poses of a map (with the filter running) that fix lambda
   double min_scale_motion_m = 0.1;     // m, > 0: camera path the filter must see over that window
+  // A map whose first poses come more than this long after the filter was
+  // last constrained (its start or its last fused pose) is not scale-fitted
+  // against the filter (its velocity has drifted with the accelerometer
+  // bias): the filter is re-initialised by visual-inertial alignment instead.
+  double max_dead_reckoning_s = 3.0;   // s, > 0
   double scale_min_rel_sigma = 0.03;   // >= 0: floor of lambda's relative 1-sigma when it is fitted
   double scale_max_rel_sigma = 0.3;    // > 0: a fit less certain than this waits for more poses
   // Prior 1-sigmas (IMU frame). A still start couples the tilt to the
@@ -138,7 +145,8 @@ struct VioRunResult {
   double filter_start_s = -1;          // s from the first frame: the filter starts
   double fusion_start_s = -1;          // s from the first frame: the first fused pose
   double lambda_initial = 0, lambda_final = 0;  // vision units per metre
-  std::optional<fusion::ViAlignStatus> align_status;  // of the last visual-inertial alignment tried (moving start)
+  std::optional<fusion::ViAlignStatus> align_status;  // of the last visual-inertial alignment tried
+  size_t realignments = 0;             // re-initialisations by alignment after long dead reckoning
   size_t updates = 0;                  // poses fused
   // Mean NIS of the fused poses: 6 if BIT-VO's (scaled) covariance matched
   // its errors as the filter sees them (a consistency check that needs no
