@@ -163,7 +163,8 @@ void write_frame_row(std::ofstream& f, const pipeline::VoFrame& v) {
     << s.map_matches << "," << s.inliers << "," << s.track_matches << "," << s.tracks << "," << s.new_points << ","
     << s.rejected_points << "," << s.map_points << ","
     << s.keyframes << "," << (s.keyframe ? 1 : 0) << "," << s.rms_px << "," << s.time_us << "," << v.frontend_us << ","
-    << v.device_time_us << "\n";
+    << v.device_time_us << "," << (s.status == bitvo::TrackingStatus::Initializing ? bitvo::to_string(s.init_status) : "")
+    << "\n";
 }
 
 int cmd_vo(const VoArgs& a, const bitvio_cli::SimArgs& sim) {
@@ -184,7 +185,7 @@ int cmd_vo(const VoArgs& a, const bitvio_cli::SimArgs& sim) {
     est.open(fs::path(a.out) / "bitvo.tum");
     if (!frames || !est) throw std::runtime_error(a.out + ": cannot write frames.csv / bitvo.tum");
     frames << "t_ns,status,map_id,corners,keypoints,map_matches,inliers,track_matches,tracks,new_points,rejected_points,map_points,keyframes,"
-              "keyframe,rms_px,host_us,frontend_us,device_us\n";
+              "keyframe,rms_px,host_us,frontend_us,device_us,init_status\n";
     est << std::setprecision(9);
   }
   tools_common::Progress progress("bitvio", src->size());
