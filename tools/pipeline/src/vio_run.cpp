@@ -1,6 +1,5 @@
 #include "pipeline/vio_run.hpp"
 
-#include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 
 #include <algorithm>
