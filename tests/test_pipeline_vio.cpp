@@ -93,6 +93,10 @@ TEST_CASE("BIT-VIO on suite F: metric, below BIT-VO, and far smoother", "[pipeli
                         << r.lambda_final << ", updates " << r.updates << ", NIS " << r.mean_nis);
   CHECK(r.bitvio_se3->ate_trans_m.rmse < r.vo.ate_sim3->ate_trans_m.rmse);
   CHECK(r.bitvio_se3->ate_trans_m.rmse < r.imu_only_se3->ate_trans_m.rmse);
+  // Like for like: over only the frames where BIT-VO has a pose.
+  REQUIRE(r.bitvio_se3_on_bitvo_frames.has_value());
+  CHECK(r.bitvio_se3_on_bitvo_frames->pairs == r.vo.estimate.size());
+  CHECK(r.bitvio_se3_on_bitvo_frames->ate_trans_m.rmse < r.vo.ate_sim3->ate_trans_m.rmse);
   // The issue's target is 1 % of the path (SE(3)); measured 1.5 % on F: open, docs/results.md.
   CHECK(r.bitvio_se3->ate_trans_m.rmse <= 0.02 * L);
   CHECK(r.jitter_bitvio_m * 5 <= r.jitter_bitvo_m);

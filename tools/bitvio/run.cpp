@@ -142,6 +142,13 @@ Json sequence_json(const std::string& name, const pipeline::VioRunResult& r) {
   Json vio = ate_json(r.bitvio_se3, L, r.jitter_bitvio_m);
   vio.set("align", "se3");
   vio.set("sim3", ate_json(r.bitvio_sim3, L, r.jitter_bitvio_m));
+  Json same = Json::object();  // over BIT-VO's posed frames only (jitter: that of the whole run)
+  if (r.bitvio_se3_on_bitvo_frames) {
+    same.set("rmse", r.bitvio_se3_on_bitvo_frames->ate_trans_m.rmse);
+    same.set("median", r.bitvio_se3_on_bitvo_frames->ate_trans_m.median);
+    same.set("poses", static_cast<unsigned long long>(r.bitvio_se3_on_bitvo_frames->pairs));
+  }
+  vio.set("on_bitvo_frames", std::move(same));
   vio.set("updates", static_cast<unsigned long long>(r.updates));
   vio.set("mean_nis", r.mean_nis);
   vio.set("init", pipeline::to_string(r.init));
@@ -275,20 +282,22 @@ int cmd_run(const RunArgs& a) {
     std::printf("%s\n", text.c_str());
     return 0;
   }
-  std::printf("BIT-VIO (%s fusion, emulator noise %s): ATE RMSE and median in metres, jitter in mm\n", a.mode.c_str(),
-              a.noise.c_str());
-  std::printf("%-10s %8s | %-15s | %-15s %7s | %7s | %-15s | %8s\n", "sequence", "length", "BIT-VO Sim(3)",
-              "BIT-VIO SE(3)", "% path", "Sim(3)", "jitter VO / VIO", "IMU-only");
-  std::printf("%-10s %8s | %7s %7s | %7s %7s %7s | %7s | %7s %7s | %8s\n", "", "m", "rmse", "median", "rmse", "median",
-              "", "rmse", "", "", "rmse");
+  std::printf("BIT-VIO (%s fusion, emulator noise %s): ATE RMSE and median in metres, jitter in mm;\n"
+              "'VO frm': BIT-VIO over only the frames where BIT-VO has a pose\n",
+              a.mode.c_str(), a.noise.c_str());
+  std::printf("%-10s %8s | %-15s | %-15s %7s | %7s | %7s | %-15s | %8s\n", "sequence", "length", "BIT-VO Sim(3)",
+              "BIT-VIO SE(3)", "% path", "Sim(3)", "VO frm", "jitter VO / VIO", "IMU-only");
+  std::printf("%-10s %8s | %7s %7s | %7s %7s %7s | %7s | %7s | %7s %7s | %8s\n", "", "m", "rmse", "median", "rmse", "median",
+              "", "rmse", "rmse", "", "", "rmse");
   for (const auto& [name, r] : done) {
     const double L = r.vo.path_length_m;
     char share[16] = "      -";
     if (r.bitvio_se3 && L > 0) std::snprintf(share, sizeof share, "%6.2f%%", 100.0 * r.bitvio_se3->ate_trans_m.rmse / L);
-    std::printf("%-10s %8.3f | %7s %7s | %7s %7s %7s | %7s | %7.2f %7.2f | %8s", name.c_str(), L,
+    std::printf("%-10s %8.3f | %7s %7s | %7s %7s %7s | %7s | %7s | %7.2f %7.2f | %8s", name.c_str(), L,
                 cell(r.vo.ate_sim3, false).c_str(), cell(r.vo.ate_sim3, true).c_str(), cell(r.bitvio_se3, false).c_str(),
-                cell(r.bitvio_se3, true).c_str(), share, cell(r.bitvio_sim3, false).c_str(), 1e3 * r.jitter_bitvo_m,
-                1e3 * r.jitter_bitvio_m, cell(r.imu_only_se3, false).c_str());
+                cell(r.bitvio_se3, true).c_str(), share, cell(r.bitvio_sim3, false).c_str(),
+                cell(r.bitvio_se3_on_bitvo_frames, false).c_str(), 1e3 * r.jitter_bitvo_m, 1e3 * r.jitter_bitvio_m,
+                cell(r.imu_only_se3, false).c_str());
     if (r.warnings.total()) std::printf("  (%zu warnings)", r.warnings.total());
     if (r.init == pipeline::VioInit::None) std::printf("  (filter never started)");
     std::printf("\n");

@@ -601,6 +601,13 @@ VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::functi
   r.bitvio_se3 = try_evaluate(gt, r.bitvio, eval::Alignment::SE3);
   r.bitvio_sim3 = try_evaluate(gt, r.bitvio, eval::Alignment::Sim3);
   r.imu_only_se3 = try_evaluate(gt, r.imu_only, eval::Alignment::SE3);
+  eval::Trajectory on_vo;
+  size_t k = 0;
+  for (const eval::Pose& p : r.bitvio) {  // both in frame order
+    while (k < r.vo.estimate.size() && r.vo.estimate[k].t_ns < p.t_ns) ++k;
+    if (k < r.vo.estimate.size() && r.vo.estimate[k].t_ns == p.t_ns) on_vo.push_back(p);
+  }
+  r.bitvio_se3_on_bitvo_frames = try_evaluate(gt, on_vo, eval::Alignment::SE3);
   if (r.vo.ate_sim3) r.jitter_bitvo_m = eval::jitter_m(r.vo.ate_sim3->est_aligned);
   r.jitter_bitvio_m = eval::jitter_m(r.bitvio);
   r.jitter_groundtruth_m = eval::jitter_m(gt);

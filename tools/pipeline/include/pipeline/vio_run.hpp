@@ -157,6 +157,10 @@ struct VioRunResult {
   // SE(3) (the filter is metric) and BIT-VIO with Sim(3) too; BIT-VO's is
   // vo.ate_sim3.
   std::optional<eval::EvalResult> bitvio_se3, bitvio_sim3, imu_only_se3;
+  // BIT-VIO (SE(3)) over only the frames where BIT-VO has a pose: the
+  // like-for-like comparison with vo.ate_sim3 when BIT-VO covers less of
+  // the sequence than the filter.
+  std::optional<eval::EvalResult> bitvio_se3_on_bitvo_frames;
   double jitter_bitvo_m = 0;           // of the Sim(3)-aligned BIT-VO trajectory
   double jitter_bitvio_m = 0;
   double jitter_groundtruth_m = 0;     // the true motion's own second difference (the floor)
