@@ -1,5 +1,6 @@
-// Random filter states and a prior shared by the fusion tests
-// (tests/test_fusion_*.cpp); conventions as fusion/ekf.hpp.
+// Random filter states, a prior and the simulator's ground truth as filter
+// states, shared by the fusion tests (tests/test_fusion_*.cpp); conventions
+// as fusion/ekf.hpp.
 #pragma once
 
 #include <Eigen/Core>
@@ -9,6 +10,8 @@
 
 #include "fusion/ekf.hpp"
 #include "fusion/so3.hpp"
+#include "sim/imu.hpp"
+#include "sim/trajectory.hpp"
 
 namespace fusion_test {
 
@@ -42,6 +45,29 @@ inline fusion::Matrix25d prior_P() {
       Eigen::Vector3d::Constant(0.003), Eigen::Vector3d::Constant(0.05), 0.1, Eigen::Vector3d::Constant(0.01),
       Eigen::Vector3d::Constant(0.05), Eigen::Vector3d::Constant(0.05);
   return s.cwiseAbs2().asDiagonal();
+}
+
+// The simulator's IMU sample as the filter's.
+inline fusion::ImuSample to_fusion(const sim::ImuSample& s) { return fusion::ImuSample{s.t_ns, s.acc, s.gyro}; }
+
+// The true filter state at an IMU sample of `path`: the body's pose and
+// velocity at the sample's time, the sample's true biases, and the given
+// vision part (q_i_c identity).
+inline fusion::NominalState true_state(const sim::Path& path, const sim::ImuSample& s, double lambda,
+                                       const Eigen::Quaterniond& q_w_v,
+                                       const Eigen::Vector3d& p_w_v = Eigen::Vector3d::Zero()) {
+  const sim::State st = path.at(s.t);
+  fusion::NominalState x;
+  x.t_ns = s.t_ns;
+  x.p_w_i = st.p_w_b;
+  x.v_w_i = st.v_w;
+  x.q_w_i = st.q_w_b;
+  x.b_g = s.bias_gyro;
+  x.b_a = s.bias_acc;
+  x.lambda = lambda;
+  x.p_w_v = p_w_v;
+  x.q_w_v = q_w_v;
+  return x;
 }
 
 }  // namespace fusion_test

@@ -232,19 +232,7 @@ SimRun sim_run(uint64_t seed, double vo_rate, double prior_var_scale) {
   io.bias_gyro0 = 0.003 * gauss(3);
   io.bias_acc0 = 0.05 * gauss(3);
   const std::vector<sim::ImuSample> imu = sim::simulate_imu(*path, 0.0, T, io);
-  auto truth = [&](const sim::ImuSample& s) {
-    const sim::State st = path->at(s.t);
-    NominalState x;
-    x.t_ns = s.t_ns;
-    x.p_w_i = st.p_w_b;
-    x.v_w_i = st.v_w;
-    x.q_w_i = st.q_w_b;
-    x.b_g = s.bias_gyro;
-    x.b_a = s.bias_acc;
-    x.lambda = lambda;
-    x.q_w_v = q_w_v;
-    return x;
-  };
+  auto truth = [&](const sim::ImuSample& s) { return fusion_test::true_state(*path, s, lambda, q_w_v); };
   fusion::EkfOptions opt;
   opt.p_i_c = p_i_c;
   NominalState ref;
@@ -259,7 +247,7 @@ SimRun sim_run(uint64_t seed, double vo_rate, double prior_var_scale) {
   Vector3d p_wc_k = Vector3d::Zero();
   Quaterniond q_wc_k = Quaterniond::Identity();
   for (size_t k = 0; k < imu.size(); ++k) {
-    const fusion::PredictStatus ps = f.propagate(fusion::ImuSample{imu[k].t_ns, imu[k].acc, imu[k].gyro});
+    const fusion::PredictStatus ps = f.propagate(fusion_test::to_fusion(imu[k]));
     REQUIRE(ps == fusion::PredictStatus::Ok);
     if (every == 0 || k % static_cast<size_t>(every) != 0) continue;
     const sim::State st = path->at(imu[k].t);

@@ -14,6 +14,7 @@
 
 #include "fusion/ekf.hpp"
 #include "fusion/so3.hpp"
+#include "fusion_test_util.hpp"
 #include "sim/imu.hpp"
 #include "sim/suite.hpp"
 #include "sim/trajectory.hpp"
@@ -29,7 +30,8 @@ using fusion::Matrix6d;
 using fusion::NominalState;
 using fusion::Vector25d;
 
-fusion::ImuSample to_fusion(const sim::ImuSample& s) { return fusion::ImuSample{s.t_ns, s.acc, s.gyro}; }
+using fusion_test::prior_P;
+using fusion_test::to_fusion;
 
 // Chi-square quantile by the Wilson-Hilferty approximation (accurate to
 // <0.5 % for dof >= 30, the only use here).
@@ -46,27 +48,8 @@ struct World {
   Vector3d p_i_c = Vector3d(0.006, 0.04, 0.07);
 };
 
-NominalState truth_at(const sim::Path& path, int64_t t_ns, const sim::ImuSample& imu, const World& w) {
-  const sim::State s = path.at(1e-9 * static_cast<double>(t_ns));
-  NominalState x;
-  x.t_ns = t_ns;
-  x.p_w_i = s.p_w_b;
-  x.v_w_i = s.v_w;
-  x.q_w_i = s.q_w_b;
-  x.b_g = imu.bias_gyro;
-  x.b_a = imu.bias_acc;
-  x.lambda = w.lambda;
-  x.q_i_c = Quaterniond::Identity();
-  x.p_w_v = w.p_w_v;
-  x.q_w_v = w.q_w_v;
-  return x;
-}
-
-Matrix25d prior_P() {
-  Vector25d s;
-  s << Vector3d::Constant(0.01), Vector3d::Constant(0.05), Vector3d(0.02, 0.02, 0.05), Vector3d::Constant(0.003),
-      Vector3d::Constant(0.05), 0.1, Vector3d::Constant(0.01), Vector3d::Constant(0.05), Vector3d::Constant(0.05);
-  return s.cwiseAbs2().asDiagonal();
+NominalState truth_at(const sim::Path& path, const sim::ImuSample& imu, const World& w) {
+  return fusion_test::true_state(path, imu, w.lambda, w.q_w_v, w.p_w_v);
 }
 
 }  // namespace
@@ -82,11 +65,11 @@ TEST_CASE("IMU-only propagation reproduces noise-free simulated paths", "[fusion
     io.noise = false;
     const std::vector<sim::ImuSample> imu = sim::simulate_imu(*path, 0.0, T, io);
     fusion::Ekf f;
-    REQUIRE(f.initialize(truth_at(*path, imu[0].t_ns, imu[0], w), prior_P()) == fusion::InitStatus::Ok);
+    REQUIRE(f.initialize(truth_at(*path, imu[0], w), prior_P()) == fusion::InitStatus::Ok);
     double worst_p = 0, worst_r = 0;
     for (const sim::ImuSample& s : imu) {
       REQUIRE(f.propagate(to_fusion(s)) == fusion::PredictStatus::Ok);
-      const NominalState t = truth_at(*path, s.t_ns, s, w);
+      const NominalState t = truth_at(*path, s, w);
       worst_p = std::max(worst_p, (f.state().p_w_i - t.p_w_i).norm());
       worst_r = std::max(worst_r, fusion::log_so3(t.q_w_i.conjugate() * f.state().q_w_i).norm());
     }
@@ -148,7 +131,7 @@ void monte_carlo(int max_iterations) {
     const std::vector<sim::ImuSample> imu = sim::simulate_imu(*path, 0.0, T, io);
 
     // Initial estimate drawn from the prior around the truth (so NEES is meaningful).
-    const NominalState x_true0 = truth_at(*path, imu[0].t_ns, imu[0], w);
+    const NominalState x_true0 = truth_at(*path, imu[0], w);
     const Vector25d e0 = L0 * gauss(25);
     fusion::Ekf f(opt);
     REQUIRE(f.initialize(fusion::boxplus(x_true0, e0), P0) == fusion::InitStatus::Ok);
@@ -193,7 +176,7 @@ void monte_carlo(int max_iterations) {
       }
       REQUIRE(f.state().t_ns == s.t_ns);
       if (next_check < checkpoints && s.t_ns == std::llround((next_check + 2) * 1e9)) {
-        const NominalState xt = truth_at(*path, s.t_ns, s, w);
+        const NominalState xt = truth_at(*path, s, w);
         const Vector25d e = fusion::boxminus(xt, f.state());
         const Matrix25d& P = f.covariance();
         Eigen::Matrix<double, 6, 1> ep;
@@ -215,7 +198,7 @@ void monte_carlo(int max_iterations) {
       }
     }
     REQUIRE(next_check == checkpoints);
-    const NominalState xt = truth_at(*path, imu.back().t_ns, imu.back(), w);
+    const NominalState xt = truth_at(*path, imu.back(), w);
     worst_scale = std::max(worst_scale, std::abs(f.state().lambda / w.lambda - 1.0));
     worst_pos = std::max(worst_pos, (f.state().p_w_i - xt.p_w_i).norm());
     REQUIRE(fusion::boxminus(f.state(), xt).allFinite());

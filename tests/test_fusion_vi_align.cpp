@@ -105,7 +105,7 @@ Scenario make_scenario(const sim::Path& path, const Vision& vision, const Scenar
   io.seed = so.seed;
   io.bias_gyro0 = so.bias_gyro;
   sc.imu_sim = sim::simulate_imu(path, so.t0 - 0.02, so.t0 + so.duration + so.imu_after_s, io);
-  for (const sim::ImuSample& s : sc.imu_sim) sc.imu.push_back(fusion::ImuSample{s.t_ns, s.acc, s.gyro});
+  for (const sim::ImuSample& s : sc.imu_sim) sc.imu.push_back(fusion_test::to_fusion(s));
   return sc;
 }
 
@@ -189,7 +189,7 @@ TEST_CASE("vi_align: preintegration matches the analytic trajectory and its bias
   io.noise = false;
   const auto imu_sim = sim::simulate_imu(*path, 0.5, 2.0, io);
   std::vector<fusion::ImuSample> imu;
-  for (const auto& s : imu_sim) imu.push_back(fusion::ImuSample{s.t_ns, s.acc, s.gyro});
+  for (const auto& s : imu_sim) imu.push_back(fusion_test::to_fusion(s));
   const Vector3d g_w = io.gravity;
   double worst_r = 0, worst_b = 0, worst_a = 0, worst_j = 0, worst_ja = 0, worst_jb = 0;
   for (double ta : {0.7013, 1.0, 1.31234}) {

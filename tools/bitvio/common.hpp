@@ -1,6 +1,7 @@
 // Pieces shared by the bitvio subcommands (tools/bitvio/main.cpp, run.cpp).
 #pragma once
 
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <memory>
@@ -26,6 +27,23 @@ inline Json stats_json(const eval::ErrorStats& s) {
   o.set("max", s.max);
   o.set("n", static_cast<unsigned long long>(s.n));
   return o;
+}
+
+// Creates `dir` and its parents (fine if it exists); throws naming it.
+inline void make_dir(const std::filesystem::path& dir) {
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (ec) throw std::runtime_error(dir.string() + ": cannot create (" + ec.message() + ")");
+}
+
+// Runs gnuplot on dir/plots.gp in dir (Debian's gnuplot-nox); quiet: its
+// warnings (e.g. empty log-scale ranges) are not shown. hint ends the error.
+inline void run_gnuplot(const std::filesystem::path& dir, bool quiet, const std::string& hint = "") {
+  const std::string cmd =
+      "cd '" + std::filesystem::absolute(dir).string() + "' && gnuplot plots.gp" + (quiet ? " 2>/dev/null" : "");
+  if (std::system(cmd.c_str()) != 0)
+    throw std::runtime_error("gnuplot failed on " + (dir / "plots.gp").string() +
+                             " (is it installed? Debian package gnuplot-nox" + hint + ")");
 }
 
 inline void write_text(const std::string& path, const std::string& text) {

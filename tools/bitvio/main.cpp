@@ -5,7 +5,6 @@
 // docs/results.md).
 #include <CLI/CLI.hpp>
 #include <cstdio>
-#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
@@ -40,9 +39,7 @@ void print_stats(const char* what, const char* unit, const eval::ErrorStats& s) 
 // and the script stay in DIR beside the PNGs, so the figures can be redrawn.
 void write_plots(const std::string& dir, const eval::EvalResult& r) {
   namespace fs = std::filesystem;
-  std::error_code ec;
-  fs::create_directories(dir, ec);
-  if (ec) throw std::runtime_error(dir + ": cannot create the plot folder (" + ec.message() + ")");
+  bitvio_cli::make_dir(dir);
   const fs::path d(dir);
   {
     std::ofstream data(d / "aligned.dat");
@@ -68,10 +65,7 @@ void write_plots(const std::string& dir, const eval::EvalResult& r) {
           "set xlabel 't [s]'\nset ylabel 'ATE [m]'\n"
           "plot 'aligned.dat' u 1:8 w l t 'ATE'\n";
   }
-  const std::string cmd = "cd '" + fs::absolute(d).string() + "' && gnuplot plots.gp";
-  if (std::system(cmd.c_str()) != 0)
-    throw std::runtime_error("gnuplot failed on " + (d / "plots.gp").string() +
-                             " (is it installed? Debian package gnuplot-nox)");
+  bitvio_cli::run_gnuplot(d, false);
 }
 
 struct EvalArgs {
@@ -178,9 +172,7 @@ int cmd_vo(const VoArgs& a, const bitvio_cli::SimArgs& sim) {
   o.front_end.max_corners = a.max_corners;
   std::ofstream frames, est;
   if (!a.out.empty()) {
-    std::error_code ec;
-    fs::create_directories(a.out, ec);
-    if (ec) throw std::runtime_error(a.out + ": cannot create (" + ec.message() + ")");
+    bitvio_cli::make_dir(a.out);
     frames.open(fs::path(a.out) / "frames.csv");
     est.open(fs::path(a.out) / "bitvo.tum");
     if (!frames || !est) throw std::runtime_error(a.out + ": cannot write frames.csv / bitvo.tum");

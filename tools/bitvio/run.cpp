@@ -2,7 +2,6 @@
 
 #include <cmath>
 #include <cstdio>
-#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
@@ -84,10 +83,7 @@ void write_plots(const fs::path& dir, const pipeline::VioRunResult& r, const std
      << "set output 'error_rotation.png'\nset title '" << name << ": rotation error'\nset ylabel 'error [deg]'\n"
      << rot << "\n";
   gp.close();
-  const std::string cmd = "cd '" + fs::absolute(dir).string() + "' && gnuplot plots.gp 2>/dev/null";
-  if (std::system(cmd.c_str()) != 0)
-    throw std::runtime_error("gnuplot failed on " + (dir / "plots.gp").string() +
-                             " (is it installed? Debian package gnuplot-nox; --no-plots skips the plots)");
+  run_gnuplot(dir, true, "; --no-plots skips the plots");
 }
 
 Json ate_json(const std::optional<eval::EvalResult>& e, double length_m, double jitter_m) {
@@ -176,10 +172,8 @@ Json sequence_json(const std::string& name, const pipeline::VioRunResult& r) {
   return j;
 }
 
+// Into dir, which open_frames_csv made.
 void write_outputs(const fs::path& dir, const std::string& name, const pipeline::VioRunResult& r, bool plots) {
-  std::error_code ec;
-  fs::create_directories(dir, ec);
-  if (ec) throw std::runtime_error(dir.string() + ": cannot create (" + ec.message() + ")");
   eval::write_tum((dir / "bitvo.tum").string(), r.vo.estimate);
   eval::write_tum((dir / "bitvio.tum").string(), r.bitvio);
   eval::write_tum((dir / "imu_only.tum").string(), r.imu_only);
@@ -188,9 +182,7 @@ void write_outputs(const fs::path& dir, const std::string& name, const pipeline:
 }
 
 std::ofstream open_frames_csv(const fs::path& dir) {
-  std::error_code ec;
-  fs::create_directories(dir, ec);
-  if (ec) throw std::runtime_error(dir.string() + ": cannot create (" + ec.message() + ")");
+  make_dir(dir);
   std::ofstream f(dir / "frames.csv");
   if (!f) throw std::runtime_error((dir / "frames.csv").string() + ": cannot write");
   f << "t_ns,vo_status,map_id,inliers,vio_valid,fusing,updated,update_status,nis,lambda,x,y,z,frontend_us,bitvo_us,filter_us\n";

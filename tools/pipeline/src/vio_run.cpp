@@ -188,8 +188,7 @@ struct VoPose {
 // A VO pose beside the filter's camera pose at the same frame (lambda fit).
 struct ScalePair {
   VoPose vo;
-  Vector3d p_w_c;
-  Quaterniond q_w_c;
+  eval::Pose T_w_c;
 };
 
 class Vio {
@@ -374,8 +373,7 @@ class Vio {
       return;
     }
     if (!fusing_) {
-      const fusion::NominalState& x = ekf_.state();
-      scale_.push_back(ScalePair{cur, x.p_w_i + x.q_w_i * o_.ekf.p_i_c, (x.q_w_i * x.q_i_c).normalized()});
+      scale_.push_back(ScalePair{cur, camera(ekf_.state(), cur.t_ns)});
       if (fit_scale()) begin_fusion(cur);
       return;
     }
@@ -421,13 +419,13 @@ class Vio {
     const ScalePair& l = scale_.back();
     if (seconds(l.vo.t_ns - f.vo.t_ns) < o_.scale_window_s) return false;
     double path = 0;
-    for (size_t k = 1; k < scale_.size(); ++k) path += (scale_[k].p_w_c - scale_[k - 1].p_w_c).norm();
+    for (size_t k = 1; k < scale_.size(); ++k) path += (scale_[k].T_w_c.p_w_b - scale_[k - 1].T_w_c.p_w_b).norm();
     if (path < o_.min_scale_motion_m) return trim_scale();
     std::vector<Vector3d> dv, dm;
     for (size_t i = 0, j = 1; j < scale_.size(); ++j) {
       if (seconds(scale_[j].vo.t_ns - scale_[i].vo.t_ns) < o_.relative_interval_s - 1e-6) continue;
       dv.push_back(scale_[i].vo.q.conjugate() * (scale_[j].vo.p - scale_[i].vo.p));
-      dm.push_back(scale_[i].q_w_c.conjugate() * (scale_[j].p_w_c - scale_[i].p_w_c));
+      dm.push_back(scale_[i].T_w_c.q_w_b.conjugate() * (scale_[j].T_w_c.p_w_b - scale_[i].T_w_c.p_w_b));
       i = j;
     }
     double num = 0, den = 0;
