@@ -4,8 +4,10 @@ BUILD ?= build
 JOBS  ?= 2
 # Warnings are errors in CI (CI=true is set there) and optional elsewhere.
 WERROR ?= $(if $(CI),ON,OFF)
+# Seconds each fuzz target runs (make fuzz; docs/fuzzing.md).
+FUZZ_SECONDS ?= 60
 
-.PHONY: deps configure build demo test bench docs clean
+.PHONY: deps configure build demo test bench docs clean fuzz sanitize
 
 deps:
 	@bash scripts/install-deps.sh
@@ -29,6 +31,14 @@ bench: build
 
 docs: build
 	./$(BUILD)/tools/fpsp isa --markdown > docs/isa.md
+
+# Reliability (docs/fuzzing.md): the libFuzzer targets with clang in build-fuzz,
+# and the whole test suite under ASan + UBSan with GCC in build-asan.
+fuzz: deps
+	JOBS=$(JOBS) bash scripts/fuzz.sh $(FUZZ_SECONDS)
+
+sanitize: deps
+	JOBS=$(JOBS) bash scripts/sanitize.sh
 
 clean:
 	rm -rf $(BUILD)

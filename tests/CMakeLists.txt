@@ -146,3 +146,11 @@ endif()
 add_test(NAME cli_bitvio_faults
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/test_bitvio_faults.sh $<TARGET_FILE:bitvio_cli>
                  $<TARGET_FILE:fpsp_cli_check> ${PROJECT_SOURCE_DIR})
+# The fuzz corpora and past findings (fuzz/corpus/, fuzz/regressions/) through the
+# fuzz targets' checks (fuzz/harness/checks.hpp), and each finding's clear error
+# (docs/fuzzing.md).
+add_executable(test_reliability_inputs test_reliability_inputs.cpp)
+target_link_libraries(test_reliability_inputs PRIVATE fpsp dataset eval test_main)
+target_include_directories(test_reliability_inputs PRIVATE ${PROJECT_SOURCE_DIR}/fuzz)
+target_compile_definitions(test_reliability_inputs PRIVATE BITVIO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+catch_discover_tests(test_reliability_inputs)

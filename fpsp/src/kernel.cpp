@@ -484,6 +484,10 @@ void Kernel::check_macro_args(const MacroInfo& m, std::span<const Arg> args) con
       const bool boundary = (m.name == "DNEWS");
       if (boundary && a.value != 0 && a.value != 1) fail(pos + " (boundary) must be 0 or 1");
       if (!boundary && a.value < 1) fail(pos + " (iterations) must be at least 1");
+      // Each iteration records at least one ICW: more than the store holds can
+      // never fit, and recording billions of them first would exhaust memory.
+      if (!boundary && a.value > store_icws_)
+        fail(pos + " (iterations) must be at most " + std::to_string(store_icws_) + ", the program store's size");
       continue;
     }
     const Reg rg = a.as_reg();

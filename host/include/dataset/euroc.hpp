@@ -25,6 +25,7 @@
 #include <Eigen/Geometry>
 #include <cstdint>
 #include <filesystem>
+#include <iosfwd>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -62,7 +63,7 @@ struct GroundTruthState {
 
 // cam0/sensor.yaml.
 struct CameraCalibration {
-  PinholeRadTan camera;         // resolution, intrinsics, distortion_coefficients
+  PinholeRadTan camera;         // resolution (1..65536 a side), intrinsics, distortion_coefficients
   Eigen::Matrix4d T_b_c = Eigen::Matrix4d::Identity();  // T_BS: camera to body
   double rate_hz = 0;
   std::string camera_model;      // "pinhole" (the only one accepted)
@@ -112,6 +113,18 @@ CsvResult<GroundTruthState> read_ground_truth_csv(const std::filesystem::path& f
 CsvResult<ImageEntry> read_image_list_csv(const std::filesystem::path& file, const ReadOptions& opt = {});
 CameraCalibration read_camera_yaml(const std::filesystem::path& file);
 ImuNoise read_imu_yaml(const std::filesystem::path& file);
+
+// The same readers on text already open (in memory, a pipe): `name` stands
+// for the file in every message, exactly as the path does above, and image
+// paths resolve against <dir of name>/data/. The errors are the same, except
+// the ones about opening a file, which only the path forms can have.
+CsvResult<ImuSample> read_imu_csv(std::istream& in, const std::filesystem::path& name, const ReadOptions& opt = {});
+CsvResult<GroundTruthState> read_ground_truth_csv(std::istream& in, const std::filesystem::path& name,
+                                                  const ReadOptions& opt = {});
+CsvResult<ImageEntry> read_image_list_csv(std::istream& in, const std::filesystem::path& name,
+                                          const ReadOptions& opt = {});
+CameraCalibration read_camera_yaml(std::istream& in, const std::filesystem::path& name);
+ImuNoise read_imu_yaml(std::istream& in, const std::filesystem::path& name);
 // For a sequence without imu0/sensor.yaml: the EuRoC ADIS16448 figures (gyro
 // 1.6968e-4 rad/s/sqrt(Hz), 1.9393e-5 rad/s^2/sqrt(Hz); accel 2.0e-3
 // m/s^2/sqrt(Hz), 3.0e-3 m/s^3/sqrt(Hz)), the rate from the median sample

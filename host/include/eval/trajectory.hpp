@@ -12,6 +12,7 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 #include <cstdint>
+#include <iosfwd>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -52,9 +53,12 @@ struct ReadResult {
 };
 
 // Reads a trajectory; timestamps must increase (strictly unless
-// keep_duplicate_stamps), values be finite, quaternions non-zero (they are
-// normalised). Throws Error.
+// keep_duplicate_stamps) and fit int64 nanoseconds, values be finite,
+// quaternions non-zero (they are normalised), KITTI's 3 x 3 part a rotation
+// (|R^T R - I| <= 1e-2 entrywise, det > 0). Throws Error.
 ReadResult read_trajectory(const std::string& path, const ReadOptions& o = {});
+// The same on text already open: `name` stands for the file in messages.
+ReadResult read_trajectory(std::istream& in, const std::string& name, const ReadOptions& o = {});
 // Writes TUM rows (seconds with 9 decimals). Throws Error if it cannot write.
 void write_tum(const std::string& path, const Trajectory& t);
 

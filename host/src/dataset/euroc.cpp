@@ -4,6 +4,8 @@
 #include <charconv>
 #include <cmath>
 #include <fstream>
+#include <istream>
+#include <limits>
 #include <map>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -81,8 +83,8 @@ std::ifstream open_or_throw(const fs::path& file) {
 // turns the fields into a row (throwing RowError); timestamps (the first
 // field) must be strictly increasing.
 template <class T, class Parse>
-CsvResult<T> read_csv(const fs::path& file, std::vector<size_t> allowed, const ReadOptions& opt, Parse parse) {
-  std::ifstream in = open_or_throw(file);
+CsvResult<T> read_csv(std::istream& in, const fs::path& file, std::vector<size_t> allowed, const ReadOptions& opt,
+                      Parse parse) {
   CsvResult<T> out;
   std::string raw;
   int line = 0;
@@ -133,6 +135,9 @@ CsvResult<T> read_csv(const fs::path& file, std::vector<size_t> allowed, const R
   if (in.bad()) throw Error(file.string() + ": read error");
   return out;
 }
+
+// Largest width or height a sensor.yaml may give [pixels].
+constexpr int kMaxResolution = 1 << 16;
 
 // ---------------------------------------------------------------- YAML subset
 
@@ -205,8 +210,7 @@ void parse_list_items(const std::string& body, std::vector<std::string>& items, 
   }
 }
 
-Yaml parse_yaml(const fs::path& file) {
-  std::ifstream in = open_or_throw(file);
+Yaml parse_yaml(std::istream& in, const fs::path& file) {
   Yaml y;
   y.file = file;
   std::string raw;
@@ -307,8 +311,8 @@ Eigen::Matrix4d read_T_BS(const Yaml& y) {
   const int line = y.sections.at("T_BS");
   const double rows = y.number("T_BS.rows"), cols = y.number("T_BS.cols");
   if (rows != 4 || cols != 4)
-    throw Error(where(y.file, line) + "T_BS: expected rows: 4 and cols: 4, got " + std::to_string(static_cast<int>(rows)) +
-                "x" + std::to_string(static_cast<int>(cols)));
+    throw Error(where(y.file, line) + "T_BS: expected rows: 4 and cols: 4, got " + y.text("T_BS.rows") + "x" +
+                y.text("T_BS.cols"));
   const std::vector<double> d = y.numbers("T_BS.data", 16);
   Eigen::Matrix4d T;
   for (int r = 0; r < 4; ++r)
@@ -318,7 +322,8 @@ Eigen::Matrix4d read_T_BS(const Yaml& y) {
     throw Error(where(y.file, dl) + "T_BS: last row must be 0 0 0 1");
   const Eigen::Matrix3d R = T.topLeftCorner<3, 3>();
   const double orth = (R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
-  if (orth > 1e-6 || R.determinant() < 0)
+  // Negated tests so that a NaN (from overflowing huge entries) is rejected too.
+  if (!(orth <= 1e-6) || !(R.determinant() > 0))
     throw Error(where(y.file, dl) + "T_BS: the rotation part is not a rotation (|R^T R - I| = " + std::to_string(orth) +
                 ", det " + std::to_string(R.determinant()) + ")");
   return T;
@@ -329,7 +334,12 @@ Eigen::Matrix4d read_T_BS(const Yaml& y) {
 // ---------------------------------------------------------------- files
 
 CsvResult<ImuSample> read_imu_csv(const fs::path& file, const ReadOptions& opt) {
-  return read_csv<ImuSample>(file, {7}, opt, [](const std::vector<std::string>& f, const fs::path&) {
+  std::ifstream in = open_or_throw(file);
+  return read_imu_csv(in, file, opt);
+}
+
+CsvResult<ImuSample> read_imu_csv(std::istream& in, const fs::path& file, const ReadOptions& opt) {
+  return read_csv<ImuSample>(in, file, {7}, opt, [](const std::vector<std::string>& f, const fs::path&) {
     ImuSample s;
     s.t_ns = parse_int64(f[0], "timestamp");
     static const char* names[6] = {"w_RS_S_x", "w_RS_S_y", "w_RS_S_z", "a_RS_S_x", "a_RS_S_y", "a_RS_S_z"};
@@ -342,7 +352,12 @@ CsvResult<ImuSample> read_imu_csv(const fs::path& file, const ReadOptions& opt) 
 }
 
 CsvResult<GroundTruthState> read_ground_truth_csv(const fs::path& file, const ReadOptions& opt) {
-  return read_csv<GroundTruthState>(file, {17, 8}, opt, [](const std::vector<std::string>& f, const fs::path&) {
+  std::ifstream in = open_or_throw(file);
+  return read_ground_truth_csv(in, file, opt);
+}
+
+CsvResult<GroundTruthState> read_ground_truth_csv(std::istream& in, const fs::path& file, const ReadOptions& opt) {
+  return read_csv<GroundTruthState>(in, file, {17, 8}, opt, [](const std::vector<std::string>& f, const fs::path&) {
     static const char* names[16] = {"p_x", "p_y", "p_z", "q_w", "q_x", "q_y", "q_z", "v_x",
                                     "v_y", "v_z", "b_w_x", "b_w_y", "b_w_z", "b_a_x", "b_a_y", "b_a_z"};
     GroundTruthState g;
@@ -365,8 +380,13 @@ CsvResult<GroundTruthState> read_ground_truth_csv(const fs::path& file, const Re
 }
 
 CsvResult<ImageEntry> read_image_list_csv(const fs::path& file, const ReadOptions& opt) {
+  std::ifstream in = open_or_throw(file);
+  return read_image_list_csv(in, file, opt);
+}
+
+CsvResult<ImageEntry> read_image_list_csv(std::istream& in, const fs::path& file, const ReadOptions& opt) {
   const fs::path dir = file.parent_path() / "data";
-  return read_csv<ImageEntry>(file, {2}, opt, [&](const std::vector<std::string>& f, const fs::path& csv) {
+  return read_csv<ImageEntry>(in, file, {2}, opt, [&](const std::vector<std::string>& f, const fs::path& csv) {
     ImageEntry e;
     e.t_ns = parse_int64(f[0], "timestamp");
     if (f[1].empty()) throw RowError{"empty filename"};
@@ -381,7 +401,12 @@ CsvResult<ImageEntry> read_image_list_csv(const fs::path& file, const ReadOption
 }
 
 CameraCalibration read_camera_yaml(const fs::path& file) {
-  const Yaml y = parse_yaml(file);
+  std::ifstream in = open_or_throw(file);
+  return read_camera_yaml(in, file);
+}
+
+CameraCalibration read_camera_yaml(std::istream& in, const fs::path& file) {
+  const Yaml y = parse_yaml(in, file);
   CameraCalibration c;
   c.camera_model = y.text("camera_model");
   if (c.camera_model != "pinhole")
@@ -393,8 +418,11 @@ CameraCalibration read_camera_yaml(const fs::path& file) {
                 "' is not supported (only radial-tangential)");
   const std::vector<double> res = y.numbers("resolution", 2);
   const int res_line = y.get("resolution").line;
-  if (res[0] < 1 || res[1] < 1 || res[0] != std::floor(res[0]) || res[1] != std::floor(res[1]))
-    throw Error(where(file, res_line) + "resolution: expected two positive integers");
+  // The upper bound keeps the conversion to int defined (any real camera is far below it).
+  if (res[0] < 1 || res[1] < 1 || res[0] > kMaxResolution || res[1] > kMaxResolution || res[0] != std::floor(res[0]) ||
+      res[1] != std::floor(res[1]))
+    throw Error(where(file, res_line) + "resolution: expected two positive integers up to " +
+                std::to_string(kMaxResolution));
   c.camera.width = static_cast<int>(res[0]);
   c.camera.height = static_cast<int>(res[1]);
   const std::vector<double> k = y.numbers("intrinsics", 4);
@@ -414,6 +442,17 @@ CameraCalibration read_camera_yaml(const fs::path& file) {
   return c;
 }
 
+namespace {
+// b - a, saturated to int64's range: stamps far apart (valid int64 values of
+// opposite sign) would overflow the plain difference.
+int64_t saturating_diff(int64_t b, int64_t a) {
+  constexpr int64_t hi = std::numeric_limits<int64_t>::max(), lo = std::numeric_limits<int64_t>::min();
+  if (a < 0 && b > hi + a) return hi;
+  if (a > 0 && b < lo + a) return lo;
+  return b - a;
+}
+}  // namespace
+
 ImuNoise default_imu_noise(const std::vector<ImuSample>& imu) {
   ImuNoise n;
   n.gyro_noise_density = 1.6968e-04;
@@ -421,7 +460,7 @@ ImuNoise default_imu_noise(const std::vector<ImuSample>& imu) {
   n.accel_noise_density = 2.0e-3;
   n.accel_random_walk = 3.0e-3;
   std::vector<int64_t> dts;
-  for (size_t i = 1; i < imu.size(); ++i) dts.push_back(imu[i].t_ns - imu[i - 1].t_ns);
+  for (size_t i = 1; i < imu.size(); ++i) dts.push_back(saturating_diff(imu[i].t_ns, imu[i - 1].t_ns));
   if (!dts.empty()) {
     std::nth_element(dts.begin(), dts.begin() + static_cast<std::ptrdiff_t>(dts.size() / 2), dts.end());
     if (dts[dts.size() / 2] > 0) n.rate_hz = 1e9 / static_cast<double>(dts[dts.size() / 2]);
@@ -430,7 +469,12 @@ ImuNoise default_imu_noise(const std::vector<ImuSample>& imu) {
 }
 
 ImuNoise read_imu_yaml(const fs::path& file) {
-  const Yaml y = parse_yaml(file);
+  std::ifstream in = open_or_throw(file);
+  return read_imu_yaml(in, file);
+}
+
+ImuNoise read_imu_yaml(std::istream& in, const fs::path& file) {
+  const Yaml y = parse_yaml(in, file);
   ImuNoise n;
   auto positive = [&](const char* key) {
     const double v = y.number(key);

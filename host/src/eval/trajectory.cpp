@@ -5,6 +5,7 @@
 #include <cmath>
 #include <fstream>
 #include <iomanip>
+#include <istream>
 #include <sstream>
 
 namespace eval {
@@ -70,12 +71,26 @@ Format detect(const std::string& line, size_t n_numbers) {
   return Format::Auto;
 }
 
+// Whether a stamp in nanoseconds (as a double) rounds into int64's range:
+// beyond it llround's result is unspecified.
+bool stamp_in_range(double t_ns) { return std::abs(t_ns) < 9.2e18; }
+
+// Largest |R^T R - I| entry a KITTI rotation may have: generous for rounded
+// files (6 digits give about 1e-6), strict enough to refuse a matrix that is
+// no rotation at all (which Eigen would still turn into some quaternion).
+constexpr double kKittiOrthoTol = 1e-2;
+
 }  // namespace
 
 ReadResult read_trajectory(const std::string& path, const ReadOptions& o) {
   o.validate();
   std::ifstream in(path);
   if (!in) throw Error(path + ": cannot open trajectory file");
+  return read_trajectory(in, path, o);
+}
+
+ReadResult read_trajectory(std::istream& in, const std::string& path, const ReadOptions& o) {
+  o.validate();
   ReadResult r;
   r.format = o.format;
   std::string line, bad;
@@ -114,6 +129,10 @@ ReadResult read_trajectory(const std::string& path, const ReadOptions& o) {
           reject("a TUM row has 8 numbers (t tx ty tz qx qy qz qw), this one " + std::to_string(v.size()));
           continue;
         }
+        if (!stamp_in_range(v[0] * 1e9)) {
+          reject("timestamp " + std::to_string(v[0]) + " s is out of range");
+          continue;
+        }
         p.t_ns = std::llround(v[0] * 1e9);
         p.p_w_b = {v[1], v[2], v[3]};
         p.q_w_b = Eigen::Quaterniond(v[7], v[4], v[5], v[6]);
@@ -121,6 +140,10 @@ ReadResult read_trajectory(const std::string& path, const ReadOptions& o) {
       case Format::EurocCsv:
         if (v.size() < 8) {
           reject("a EuRoC row has at least 8 numbers (t_ns, p xyz, q wxyz), this one " + std::to_string(v.size()));
+          continue;
+        }
+        if (!stamp_in_range(v[0])) {
+          reject("timestamp " + std::to_string(v[0]) + " ns is out of range");
           continue;
         }
         p.t_ns = std::llround(v[0]);
@@ -134,7 +157,22 @@ ReadResult read_trajectory(const std::string& path, const ReadOptions& o) {
         }
         Eigen::Matrix3d R;
         R << v[0], v[1], v[2], v[4], v[5], v[6], v[8], v[9], v[10];
-        p.t_ns = std::llround(static_cast<double>(kitti_index++) / o.kitti_rate_hz * 1e9);
+        // Every row of 12 finite numbers is a frame, kept or not.
+        const size_t index = kitti_index++;
+        const double t_ns = static_cast<double>(index) / o.kitti_rate_hz * 1e9;
+        if (!stamp_in_range(t_ns)) {
+          reject("pose " + std::to_string(index) + " at " + std::to_string(o.kitti_rate_hz) +
+                 " Hz has a timestamp out of range");
+          continue;
+        }
+        // Negated so that NaN (from overflowing huge entries) is refused too.
+        const double ortho = (R.transpose() * R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
+        if (!(ortho <= kKittiOrthoTol) || !(R.determinant() > 0)) {
+          reject("the 3 x 3 part is not a rotation (|R^T R - I| = " + std::to_string(ortho) + ", det " +
+                 std::to_string(R.determinant()) + ")");
+          continue;
+        }
+        p.t_ns = std::llround(t_ns);
         p.p_w_b = {v[3], v[7], v[11]};
         p.q_w_b = Eigen::Quaterniond(R);
         break;
@@ -145,7 +183,8 @@ ReadResult read_trajectory(const std::string& path, const ReadOptions& o) {
       reject("the quaternion is zero");
       continue;
     }
-    p.q_w_b.normalize();
+    // Scaled first, so huge components (finite, but whose squares overflow) still normalise.
+    p.q_w_b.coeffs().stableNormalize();
     if (!r.poses.empty() && p.t_ns < r.poses.back().t_ns) {
       reject("timestamp goes back in time");
       continue;
@@ -156,6 +195,7 @@ ReadResult read_trajectory(const std::string& path, const ReadOptions& o) {
     }
     r.poses.push_back(p);
   }
+  if (in.bad()) throw Error(path + ": read error");
   if (r.poses.empty()) throw Error(path + ": no poses");
   return r;
 }

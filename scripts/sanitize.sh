@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# The whole test suite under AddressSanitizer + UndefinedBehaviorSanitizer:
+# configures build-asan with GCC and -DBITVIO_SANITIZE=ON (every target,
+# compile and link, through bitvio_options), builds it and runs ctest there.
+# Any report aborts its test (-fno-sanitize-recover=all), so ctest fails.
+# docs/fuzzing.md. Environment: JOBS (build and ctest jobs, 2), ASAN_BUILD
+# (build-asan), ASAN_CXX (g++), CTEST_ARGS (extra ctest arguments).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+build=${ASAN_BUILD:-build-asan}
+jobs=${JOBS:-2}
+cxx=${ASAN_CXX:-g++}
+
+start=$(date +%s)
+# -O1 (the optimisation ASan is made for) compiles much faster than -O2 and
+# -g1 (line tables) is enough to name the lines in reports; NDEBUG as in the
+# tested Release build. Warnings are the normal build's gate: with the
+# sanitizers GCC adds spurious ones (-Wmaybe-uninitialized in <regex>).
+cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1 -DNDEBUG" \
+      -DCMAKE_CXX_COMPILER="$cxx" -DBITVIO_SANITIZE=ON -DBITVIO_BUILD_BENCH=OFF -DFPSP_WERROR=OFF
+cmake --build "$build" -j "$jobs"
+built=$(date +%s)
+echo "sanitize: built in $((built - start)) s"
+
+# Leaks are reported too (LeakSanitizer); reports abort with a stack trace.
+# No suppressions and no leak exceptions (the one third-party clash, Eigen
+# inside Debian's static libceres.a, is settled in CMakeLists.txt, see
+# BITVIO_SANITIZE).
+export ASAN_OPTIONS=${ASAN_OPTIONS:-abort_on_error=1:detect_leaks=1:check_initialization_order=1:strict_init_order=1}
+export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
+# Skipped here only: three tests whose assertions are wall-clock budgets of
+# the Release build (microseconds per spline evaluation, milliseconds per
+# pose optimisation and bundle adjustment), which the sanitizers' slowdown
+# breaks by design; everything else they check runs in `make test`.
+timing_only='^(spline: at\(\) costs microseconds|pose: optimize_pose time for 100, 200, 300 points|bundle adjustment: time for 5 keyframes x 200 points, and the time budget)$'
+rc=0
+# shellcheck disable=SC2086
+(cd "$build" && ctest --output-on-failure -j "$jobs" --timeout 1500 -E "$timing_only" ${CTEST_ARGS:-}) || rc=$?
+end=$(date +%s)
+echo "sanitize: ctest in $((end - built)) s, total $((end - start)) s"
+exit "$rc"
