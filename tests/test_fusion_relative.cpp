@@ -3,14 +3,19 @@
 // cross-covariance propagation against an independent product of
 // imu_step transitions, bad input, and a simulated run where relative VO
 // poses keep the position drift far below IMU-only dead reckoning.
+// [delayed]: relative poses and clones delivered late (through the buffer)
+// against the in-order run, across absolute poses; rejected delayed poses
+// leave everything untouched; the buffers stay bounded over 60 s.
 #include <catch2/catch.hpp>
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <memory>
 #include <random>
 #include <string>
@@ -414,11 +419,19 @@ TEST_CASE("one relative update equals the textbook augmented EKF update; absolut
   REQUIRE(f.clone_covariance().trace() < Pc1.trace());
   REQUIRE(f.clone().t_ns == c1.t_ns);
   REQUIRE(c1.t_ns == 100000000);
-  // Within the buffer (0.5 s) but before the clone: cleared, so TooOld. After it: replayed, clone kept.
+  // Delayed absolute poses within the buffer (0.5 s), before the clone and after it: replayed (the one
+  // before the clone re-takes it, moved by the pose), clone time kept; before the buffer: TooOld.
   Vector3d hp2;
   Quaterniond hq2;
   fusion::measure_pose(f.state(), opt.p_i_c, &hp2, &hq2);
-  REQUIRE(f.update_pose(90000000, hp2, hq2, Matrix6d::Identity() * 1e-4) == fusion::UpdateStatus::TooOld);
+  REQUIRE(f.update_pose(-1, hp2, hq2, Matrix6d::Identity() * 1e-4) == fusion::UpdateStatus::TooOld);
+  const PoseClone c2 = f.clone();
+  REQUIRE(f.update_pose(90000000, hp2, hq2, Matrix6d::Identity() * 1e-2) == fusion::UpdateStatus::Applied);
+  REQUIRE(f.last_update().replayed_imu > 0);
+  // Re-applied: the relative update at 100 ms and the absolute pose at 150 ms (the clone is not a pose).
+  REQUIRE(f.last_update().replayed_poses == 2);
+  REQUIRE(f.clone().t_ns == c1.t_ns);
+  REQUIRE((f.clone().p_w_i - c2.p_w_i).norm() > 1e-6);
   REQUIRE(f.update_pose(120000000, hp2, hq2, Matrix6d::Identity() * 1e-2) == fusion::UpdateStatus::Applied);
   REQUIRE(f.last_update().replayed_imu > 0);
   REQUIRE(f.has_clone());
@@ -460,4 +473,450 @@ TEST_CASE("relative pose covariance equals the numerically differentiated compos
     const Matrix6d expect = J_a * S_a * J_a.transpose() + J_b * S_b * J_b.transpose();
     REQUIRE((S_z - expect).cwiseAbs().maxCoeff() < 1e-6 * expect.cwiseAbs().maxCoeff());
   }
+}
+
+// ---------------------------------------------------------------------------
+// Delayed relative poses (Ekf::clone_pose(t), Ekf::update_relative(t, ...)).
+
+namespace {
+
+using fusion::UpdateStatus;
+
+// A relative VO event: the first is the clone, each later one
+// z = T_v_c(previous)^-1 T_v_c(t) of the noise-free camera path plus noise.
+struct RelEvent {
+  int64_t t_ns = 0;
+  size_t k = 0;  // the last IMU sample at or before t_ns
+  Vector3d zp = Vector3d::Zero();
+  Quaterniond zq = Quaterniond::Identity();
+};
+
+// An absolute VO pose T_v_c(t) of the noise-free path plus noise.
+struct AbsEvent {
+  int64_t t_ns = 0;
+  size_t k = 0;
+  Vector3d p = Vector3d::Zero();
+  Quaterniond q = Quaterniond::Identity();
+};
+
+struct Stream {
+  std::vector<fusion::ImuSample> imu;  // noisy, biased, 400 Hz
+  NominalState x0;                     // the truth at imu[0] perturbed by P0
+  Matrix25d P0;
+  Matrix6d R;
+  std::vector<RelEvent> rel;
+  std::vector<AbsEvent> abs;
+  std::shared_ptr<sim::Trajectory> path;
+  double lambda = 0.5;
+  Quaterniond q_w_v;
+};
+
+// sim::Trajectory over [0, T] s; relative events every `interval` s from
+// 0.05 s + offset (offset 0: on IMU samples), every `outlier_every`-th one
+// (> 0) shifted by 0.3 vision units; absolute poses at the relative events'
+// times + abs_shift (s) if abs_shift is finite.
+Stream make_stream(uint64_t seed, double T, double interval, double offset, int outlier_every,
+                   double abs_shift = std::numeric_limits<double>::quiet_NaN()) {
+  Stream s;
+  s.path = std::make_shared<sim::Trajectory>(sim::TrajectoryParams{});
+  s.q_w_v = fusion::exp_so3(Vector3d(0.1, -0.05, 0.7));
+  const Vector3d p_i_c(0.006, 0.04, 0.07);
+  s.R = Matrix6d::Zero();
+  s.R.diagonal() << Vector3d::Constant(1.5e-3 * 1.5e-3), Vector3d::Constant(3e-3 * 3e-3);
+  const Matrix6d L = s.R.llt().matrixL();
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> n01;
+  auto gauss = [&](int n) {
+    Eigen::VectorXd v(n);
+    for (int i = 0; i < n; ++i) v(i) = n01(rng);
+    return v;
+  };
+  sim::ImuOptions io;
+  io.seed = seed + 11;
+  io.bias_gyro0 = 0.003 * gauss(3);
+  io.bias_acc0 = 0.05 * gauss(3);
+  const std::vector<sim::ImuSample> raw = sim::simulate_imu(*s.path, 0.0, T, io);
+  for (const sim::ImuSample& m : raw) s.imu.push_back(fusion_test::to_fusion(m));
+  NominalState ref;
+  ref.q_w_v = s.q_w_v;
+  fusion::EkfOptions opt;
+  s.P0 = fusion::anchor_gauge(ref, 0.01 * prior_P(), opt.gravity_w, 1e-6);
+  const Matrix25d L0 = s.P0.llt().matrixL();
+  s.x0 = fusion::boxplus(fusion_test::true_state(*s.path, raw[0], s.lambda, s.q_w_v), L0 * gauss(25));
+  auto camera = [&](int64_t t_ns, Vector3d* p, Quaterniond* q) {
+    const sim::State st = s.path->at(1e-9 * static_cast<double>(t_ns));
+    *p = st.p_w_b + st.q_w_b * p_i_c;  // q_i_c = identity
+    *q = st.q_w_b;
+  };
+  auto last_sample = [&](int64_t t_ns) {
+    size_t k = 0;
+    while (k + 1 < s.imu.size() && s.imu[k + 1].t_ns <= t_ns) ++k;
+    return k;
+  };
+  Vector3d p_prev = Vector3d::Zero();
+  Quaterniond q_prev = Quaterniond::Identity();
+  for (int i = 0;; ++i) {
+    const double t = 0.05 + offset + i * interval;
+    if (t > T - 0.05) break;
+    RelEvent e;
+    e.t_ns = std::llround(t * 1e9);
+    e.k = last_sample(e.t_ns);
+    Vector3d p;
+    Quaterniond q;
+    camera(e.t_ns, &p, &q);
+    if (i > 0) {
+      const fusion::Vector6d n = L * gauss(6);
+      e.zp = s.lambda * (q_prev.conjugate() * (p - p_prev)) + n.head<3>();
+      e.zq = q_prev.conjugate() * q * fusion::exp_so3(n.tail<3>());
+      if (outlier_every > 0 && i % outlier_every == 0) e.zp += Vector3d(0.3, 0.0, 0.0);
+    }
+    s.rel.push_back(e);
+    p_prev = p;
+    q_prev = q;
+    if (std::isfinite(abs_shift)) {
+      AbsEvent a;
+      a.t_ns = e.t_ns + std::llround(abs_shift * 1e9);
+      if (a.t_ns < s.imu.front().t_ns || a.t_ns > s.imu.back().t_ns) continue;
+      a.k = last_sample(a.t_ns);
+      Vector3d pa;
+      Quaterniond qa;
+      camera(a.t_ns, &pa, &qa);
+      const fusion::Vector6d n = L * gauss(6);
+      a.p = s.lambda * (s.q_w_v.conjugate() * pa) + n.head<3>();  // p_w_v = 0
+      a.q = s.q_w_v.conjugate() * qa * fusion::exp_so3(n.tail<3>());
+      s.abs.push_back(a);
+    }
+  }
+  return s;
+}
+
+struct Delivery {
+  int rel_min = 0, rel_max = 0;  // relative events arrive after this many more IMU samples (uniform)
+  int abs_delay = 0;             // absolute poses: the same, fixed
+  uint64_t seed = 1;
+};
+
+struct RunResult {
+  std::unique_ptr<fusion::Ekf> f;
+  std::vector<UpdateStatus> rel_status, abs_status;
+  int replayed_imu = 0, replayed_poses = 0, delayed_updates = 0, min_replayed_imu = 1 << 30;
+  double delayed_update_s = 0;  // wall time of the delayed update_relative calls
+};
+
+// Feeds the stream. An event is handled right after the IMU sample at
+// (its last sample + its delay); events of the same kind keep their order,
+// relative ones before absolute ones at the same sample. Relative events
+// with no delay use the original un-timestamped calls, between samples after
+// a sample interpolated at their time (as the pipeline's to_frame_time).
+// A gated relative pose is followed by a clone at its time (as the pipeline).
+RunResult run_stream(const Stream& s, const Delivery& d) {
+  RunResult out;
+  fusion::EkfOptions opt;
+  out.f = std::make_unique<fusion::Ekf>(opt);
+  fusion::Ekf& f = *out.f;
+  REQUIRE(f.initialize(s.x0, s.P0) == fusion::InitStatus::Ok);
+  std::mt19937_64 rng(d.seed);
+  std::uniform_int_distribution<int> delay(d.rel_min, d.rel_max);
+  std::vector<size_t> rel_at, abs_at;
+  for (const RelEvent& e : s.rel)
+    rel_at.push_back(std::min(s.imu.size() - 1, std::max(e.k + static_cast<size_t>(delay(rng)),
+                                                           rel_at.empty() ? 0 : rel_at.back())));
+  for (const AbsEvent& a : s.abs) abs_at.push_back(std::min(s.imu.size() - 1, a.k + static_cast<size_t>(d.abs_delay)));
+  size_t nr = 0, na = 0;
+  for (size_t k = 0; k < s.imu.size(); ++k) {
+    REQUIRE(f.propagate(s.imu[k]) == fusion::PredictStatus::Ok);
+    for (; nr < s.rel.size() && rel_at[nr] == k; ++nr) {
+      const RelEvent& e = s.rel[nr];
+      const bool now = e.k == k && (e.t_ns == s.imu[k].t_ns || k + 1 < s.imu.size());
+      if (now && f.state().t_ns < e.t_ns) {
+        const fusion::ImuSample &p = s.imu[k], &q = s.imu[k + 1];
+        const double u = static_cast<double>(e.t_ns - p.t_ns) / static_cast<double>(q.t_ns - p.t_ns);
+        const fusion::ImuSample m{e.t_ns, (1 - u) * p.acc + u * q.acc, (1 - u) * p.gyro + u * q.gyro};
+        REQUIRE(f.propagate(m) == fusion::PredictStatus::Ok);
+      }
+      if (nr == 0) {
+        REQUIRE((now ? f.clone_pose() : f.clone_pose(e.t_ns)));
+        continue;
+      }
+      const auto t0 = std::chrono::steady_clock::now();
+      const UpdateStatus st = now ? f.update_relative(e.zp, e.zq, s.R) : f.update_relative(e.t_ns, e.zp, e.zq, s.R);
+      const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      out.rel_status.push_back(st);
+      if (e.k < k) {
+        out.delayed_update_s += dt;
+        ++out.delayed_updates;
+        out.replayed_imu += f.last_update().replayed_imu;
+        out.min_replayed_imu = std::min(out.min_replayed_imu, f.last_update().replayed_imu);
+      }
+      out.replayed_poses += f.last_update().replayed_poses;
+      if (st != UpdateStatus::Applied) REQUIRE((now ? f.clone_pose() : f.clone_pose(e.t_ns)));
+      REQUIRE(f.has_clone());
+    }
+    for (; na < s.abs.size() && abs_at[na] == k; ++na) {
+      const AbsEvent& a = s.abs[na];
+      out.abs_status.push_back(f.update_pose(a.t_ns, a.p, a.q, s.R));
+      out.replayed_poses += f.last_update().replayed_poses;
+    }
+  }
+  REQUIRE(nr == s.rel.size());
+  REQUIRE(na == s.abs.size());
+  return out;
+}
+
+// Largest difference of two filters: state (boxminus), covariance, clone.
+double state_diff(const fusion::Ekf& a, const fusion::Ekf& b) {
+  REQUIRE(a.state().t_ns == b.state().t_ns);
+  REQUIRE(a.has_clone() == b.has_clone());
+  double d = fusion::boxminus(a.state(), b.state()).norm();
+  if (a.has_clone()) {
+    REQUIRE(a.clone().t_ns == b.clone().t_ns);
+    d = std::max(d, (a.clone().p_w_i - b.clone().p_w_i).norm());
+    d = std::max(d, a.clone().q_w_i.angularDistance(b.clone().q_w_i));
+  }
+  return d;
+}
+double covariance_diff(const fusion::Ekf& a, const fusion::Ekf& b) {
+  double d = (a.covariance() - b.covariance()).cwiseAbs().maxCoeff();
+  if (a.has_clone() && b.has_clone()) {
+    d = std::max(d, (a.clone_covariance() - b.clone_covariance()).cwiseAbs().maxCoeff());
+    d = std::max(d, (a.clone_cross_covariance() - b.clone_cross_covariance()).cwiseAbs().maxCoeff());
+  }
+  return d;
+}
+
+// Exact equality of everything a caller can see (a rejected call must not touch it).
+void require_untouched(const fusion::Ekf& f, const NominalState& x, const Matrix25d& P, bool clone,
+                       const PoseClone& c, const Matrix6d& P_cc, const fusion::Matrix25x6d& P_xc,
+                       const fusion::Ekf::BufferSizes& b) {
+  REQUIRE(f.state().t_ns == x.t_ns);
+  REQUIRE(fusion::boxminus(f.state(), x).norm() == 0.0);
+  REQUIRE(f.covariance() == P);
+  REQUIRE(f.has_clone() == clone);
+  REQUIRE(f.clone().t_ns == c.t_ns);
+  REQUIRE(f.clone().p_w_i == c.p_w_i);
+  REQUIRE(f.clone().q_w_i.coeffs() == c.q_w_i.coeffs());
+  REQUIRE(f.clone_covariance() == P_cc);
+  REQUIRE(f.clone_cross_covariance() == P_xc);
+  REQUIRE(f.buffer_sizes().snapshots == b.snapshots);
+  REQUIRE(f.buffer_sizes().imu == b.imu);
+  REQUIRE(f.buffer_sizes().events == b.events);
+}
+
+}  // namespace
+
+TEST_CASE("delayed relative poses give the in-order result", "[fusion][relative][delayed]") {
+  struct Case {
+    const char* name;
+    double interval, offset;
+    int rel_min, rel_max;
+  };
+  // On IMU samples at 10 Hz, 1-3 samples late; between samples (1.1 ms after
+  // one) at 100 Hz, 5-7 samples late: each arrives after the next frame's time.
+  const Case cases[] = {{"10 Hz on samples, 1-3 samples late", 0.1, 0.0, 1, 3},
+                        {"100 Hz between samples, 5-7 samples late", 0.01, 0.0011, 5, 7}};
+  for (const Case& c : cases) {
+    INFO(c.name);
+    const Stream s = make_stream(7, 3.0, c.interval, c.offset, 9);
+    const RunResult a = run_stream(s, Delivery{0, 0, 0, 1});
+    const RunResult b = run_stream(s, Delivery{c.rel_min, c.rel_max, 0, 2});
+    REQUIRE(a.rel_status == b.rel_status);
+    const auto applied = std::count(a.rel_status.begin(), a.rel_status.end(), UpdateStatus::Applied);
+    const auto gated = std::count(a.rel_status.begin(), a.rel_status.end(), UpdateStatus::Outlier);
+    REQUIRE(applied + gated == static_cast<long>(a.rel_status.size()));
+    REQUIRE(gated >= static_cast<long>(a.rel_status.size()) / 9 - 1);  // the injected outliers are gated
+    REQUIRE(gated <= static_cast<long>(a.rel_status.size()) / 9 + 1);
+    REQUIRE(b.delayed_updates == static_cast<int>(b.rel_status.size()));
+    REQUIRE(b.min_replayed_imu >= c.rel_min);  // every one went through the buffer
+    const double ds = state_diff(*a.f, *b.f), dc = covariance_diff(*a.f, *b.f);
+    std::printf("[relative][delayed] %s: %ld applied, %ld gated; |state diff| %.2g, |P diff| %.2g; "
+                "%.1f us per delayed relative update (%.2f IMU samples replayed on average)\n",
+                c.name, static_cast<long>(applied), static_cast<long>(gated), ds, dc,
+                1e6 * b.delayed_update_s / b.delayed_updates,
+                static_cast<double>(b.replayed_imu) / b.delayed_updates);
+    REQUIRE(ds < 1e-9);
+    REQUIRE(dc < 1e-12);
+    // Not vacuous: the relative poses hold the position (IMU-only drifts metres in 3 s).
+    const fusion::ImuSample& last = s.imu.back();
+    const sim::State st = s.path->at(1e-9 * static_cast<double>(last.t_ns));
+    REQUIRE((b.f->state().p_w_i - st.p_w_b).norm() < 0.05);
+  }
+}
+
+TEST_CASE("delayed relative poses across absolute poses and clones re-apply them", "[fusion][relative][delayed]") {
+  // Relative poses at 10 Hz on samples, absolute ones 5 ms (2 samples) after each; the relative
+  // poses 3 samples late: each replay crosses the absolute pose applied meanwhile.
+  const Stream s = make_stream(8, 2.0, 0.1, 0.0, 0, 0.005);
+  REQUIRE(s.abs.size() >= 15);
+  const RunResult a = run_stream(s, Delivery{0, 0, 0, 1});
+  const RunResult b = run_stream(s, Delivery{3, 3, 0, 1});
+  // Absolute poses 5 ms before each relative one, 4 samples late: each replay crosses the relative
+  // update and its reclone.
+  const Stream s2 = make_stream(8, 2.0, 0.1, 0.0, 0, -0.005);
+  const RunResult a2 = run_stream(s2, Delivery{0, 0, 0, 1});
+  const RunResult c2 = run_stream(s2, Delivery{0, 0, 4, 1});
+  for (const RunResult* r : {&a, &b, &a2, &c2}) {
+    REQUIRE(std::count(r->rel_status.begin(), r->rel_status.end(), UpdateStatus::Applied) ==
+            static_cast<long>(r->rel_status.size()));
+    REQUIRE(std::count(r->abs_status.begin(), r->abs_status.end(), UpdateStatus::Applied) ==
+            static_cast<long>(r->abs_status.size()));
+  }
+  REQUIRE(a.replayed_poses == 0);
+  REQUIRE(a2.replayed_poses == 0);
+  // Every delayed relative pose re-applied the absolute pose (all but possibly the last ones).
+  REQUIRE(b.replayed_poses >= static_cast<int>(s.rel.size()) - 2);
+  // Every delayed absolute pose re-applied the relative update (and its clone) it crossed.
+  REQUIRE(c2.replayed_poses >= static_cast<int>(s2.abs.size()) - 2);
+  REQUIRE(state_diff(*a.f, *b.f) < 1e-9);
+  REQUIRE(covariance_diff(*a.f, *b.f) < 1e-12);
+  REQUIRE(state_diff(*a2.f, *c2.f) < 1e-9);
+  REQUIRE(covariance_diff(*a2.f, *c2.f) < 1e-12);
+  // The absolute poses matter (the test would not see them lost): without them the end differs.
+  Stream none = s;
+  none.abs.clear();
+  const RunResult n = run_stream(none, Delivery{0, 0, 0, 1});
+  REQUIRE(state_diff(*a.f, *n.f) > 1e-6);
+
+  // A clone taken late equals the one taken on time; a drop is replayed too.
+  fusion::Ekf on_time, late;
+  REQUIRE(on_time.initialize(s.x0, s.P0) == fusion::InitStatus::Ok);
+  REQUIRE(late.initialize(s.x0, s.P0) == fusion::InitStatus::Ok);
+  for (size_t k = 0; k <= 40; ++k) {
+    REQUIRE(on_time.propagate(s.imu[k]) == fusion::PredictStatus::Ok);
+    REQUIRE(late.propagate(s.imu[k]) == fusion::PredictStatus::Ok);
+    if (k == 20) REQUIRE(on_time.clone_pose());
+    if (k == 23) REQUIRE(late.clone_pose(s.imu[20].t_ns));
+  }
+  REQUIRE(late.clone().t_ns == s.imu[20].t_ns);
+  REQUIRE(state_diff(on_time, late) < 1e-12);
+  REQUIRE(covariance_diff(on_time, late) < 1e-15);
+  late.drop_clone();
+  REQUIRE_FALSE(late.has_clone());
+  REQUIRE(late.propagate(s.imu[41]) == fusion::PredictStatus::Ok);
+  REQUIRE(late.propagate(s.imu[42]) == fusion::PredictStatus::Ok);
+  // An absolute pose from before the drop (and before the clone): the replay re-clones, then drops.
+  Vector3d hp;
+  Quaterniond hq;
+  fusion::measure_pose(late.state(), late.options().p_i_c, &hp, &hq);
+  REQUIRE(late.update_pose(s.imu[10].t_ns, hp, hq, Matrix6d::Identity() * 1e-2) == UpdateStatus::Applied);
+  REQUIRE(late.last_update().replayed_imu == 32);
+  REQUIRE_FALSE(late.has_clone());
+  // Relative events keep their order: a clone older than the drop is refused.
+  REQUIRE_FALSE(late.clone_pose(s.imu[39].t_ns));
+  REQUIRE(late.clone_pose(s.imu[41].t_ns));
+}
+
+TEST_CASE("rejected delayed relative poses leave the state untouched", "[fusion][relative][delayed]") {
+  const Stream s = make_stream(9, 1.2, 0.1, 0.0011, 0);
+  fusion::EkfOptions opt;
+  fusion::Ekf f(opt);
+  REQUIRE(f.initialize(s.x0, s.P0) == fusion::InitStatus::Ok);
+  // Before any clone: NoClone, also for a past time.
+  for (size_t k = 0; k <= 10; ++k) REQUIRE(f.propagate(s.imu[k]) == fusion::PredictStatus::Ok);
+  REQUIRE(f.update_relative(s.imu[5].t_ns, Vector3d::Zero(), Quaterniond::Identity(), s.R) == UpdateStatus::NoClone);
+  // Events 0..3 on time (between samples: extrapolated, then redone by the next sample).
+  size_t k = 11, i = 0;
+  auto feed_to = [&](size_t k_end) {
+    for (; k <= k_end; ++k) REQUIRE(f.propagate(s.imu[k]) == fusion::PredictStatus::Ok);
+  };
+  for (; i < 4; ++i) {
+    feed_to(s.rel[i].k);
+    if (i == 0) REQUIRE(f.clone_pose(s.rel[i].t_ns));
+    else REQUIRE(f.update_relative(s.rel[i].t_ns, s.rel[i].zp, s.rel[i].zq, s.R) == UpdateStatus::Applied);
+    REQUIRE(f.clone().t_ns == s.rel[i].t_ns);
+  }
+  feed_to(s.rel[4].k + 3);  // event 4 is now 3 samples late (between samples)
+  const NominalState x = f.state();
+  const Matrix25d P = f.covariance();
+  const PoseClone c = f.clone();
+  const Matrix6d P_cc = f.clone_covariance();
+  const fusion::Matrix25x6d P_xc = f.clone_cross_covariance();
+  const fusion::Ekf::BufferSizes b = f.buffer_sizes();
+  const RelEvent& e = s.rel[4];
+  auto untouched = [&] { require_untouched(f, x, P, true, c, P_cc, P_xc, b); };
+
+  // Older than its clone (event 3's reclone): TooOld.
+  REQUIRE(f.update_relative(s.rel[3].t_ns - 2500000, e.zp, e.zq, s.R) == UpdateStatus::TooOld);
+  untouched();
+  REQUIRE_FALSE(f.clone_pose(s.rel[3].t_ns - 1));
+  untouched();
+  // Before the buffer (0.5 s): TooOld.
+  REQUIRE(f.update_relative(s.imu[0].t_ns - 1, e.zp, e.zq, s.R) == UpdateStatus::TooOld);
+  untouched();
+  // Beyond the extrapolation limit (5 ms): TooNew. Bad input: statuses.
+  REQUIRE(f.update_relative(x.t_ns + 6000000, e.zp, e.zq, s.R) == UpdateStatus::TooNew);
+  REQUIRE(f.update_relative(e.t_ns, Vector3d(std::nan(""), 0, 0), e.zq, s.R) == UpdateStatus::InvalidMeasurement);
+  Matrix6d Rbad = s.R;
+  Rbad(1, 1) = -1;
+  REQUIRE(f.update_relative(e.t_ns, e.zp, e.zq, Rbad) == UpdateStatus::InvalidCovariance);
+  untouched();
+  // A delayed outlier (0.2 vision units off, between samples) is gated; nothing moves.
+  REQUIRE(f.update_relative(e.t_ns, e.zp + Vector3d(0, 0.2, 0), e.zq, s.R) == UpdateStatus::Outlier);
+  REQUIRE(f.last_update().mahalanobis_sq > opt.gate_chi2);
+  REQUIRE(f.last_update().replayed_imu == 3);
+  untouched();
+  // The good one at the same time passes, moves the state and reclones there.
+  REQUIRE(f.update_relative(e.t_ns, e.zp, e.zq, s.R) == UpdateStatus::Applied);
+  REQUIRE(f.last_update().mahalanobis_sq < opt.gate_chi2);
+  REQUIRE(f.last_update().replayed_imu == 3);
+  REQUIRE(f.clone().t_ns == e.t_ns);
+  REQUIRE(f.state().t_ns == x.t_ns);
+  REQUIRE(fusion::boxminus(f.state(), x).norm() > 1e-6);
+  // Now the clone is at e.t_ns: the old one's time is TooOld. A drop, then NoClone after it.
+  REQUIRE(f.update_relative(s.rel[3].t_ns, e.zp, e.zq, s.R) == UpdateStatus::TooOld);
+  f.drop_clone();
+  REQUIRE(f.update_relative(f.state().t_ns, e.zp, e.zq, s.R) == UpdateStatus::NoClone);
+  REQUIRE(f.update_relative(e.t_ns, e.zp, e.zq, s.R) == UpdateStatus::TooOld);  // older than the drop
+
+  // A clone long ago, no update since: a relative pose from before the buffer is TooOld.
+  fusion::Ekf g(opt);
+  REQUIRE(g.initialize(s.x0, s.P0) == fusion::InitStatus::Ok);
+  REQUIRE(g.propagate(s.imu[0]) == fusion::PredictStatus::Ok);
+  REQUIRE(g.clone_pose());
+  for (size_t j = 1; j < 300; ++j) REQUIRE(g.propagate(s.imu[j]) == fusion::PredictStatus::Ok);  // 0.75 s
+  const NominalState gx = g.state();
+  const Matrix25d gP = g.covariance();
+  const fusion::Ekf::BufferSizes gb = g.buffer_sizes();
+  REQUIRE(g.update_relative(s.imu[50].t_ns, e.zp, e.zq, s.R) == UpdateStatus::TooOld);
+  require_untouched(g, gx, gP, true, g.clone(), g.clone_covariance(), g.clone_cross_covariance(), gb);
+  REQUIRE(g.update_relative(s.imu[150].t_ns, e.zp, e.zq, Matrix6d::Identity()) == UpdateStatus::Applied);
+}
+
+TEST_CASE("the delayed-measurement buffers stay bounded over a long run", "[fusion][relative][delayed]") {
+  // 60 s at 400 Hz, relative poses every 0.1 s, each 1-3 samples late.
+  const Stream s = make_stream(10, 60.0, 0.1, 0.0, 0);
+  fusion::EkfOptions opt;
+  fusion::Ekf f(opt);
+  REQUIRE(f.initialize(s.x0, s.P0) == fusion::InitStatus::Ok);
+  std::mt19937_64 rng(3);
+  std::uniform_int_distribution<int> delay(1, 3);
+  size_t i = 0, at = s.rel[0].k + 1;
+  fusion::Ekf::BufferSizes worst;
+  int applied = 0;
+  for (size_t k = 0; k < s.imu.size(); ++k) {
+    REQUIRE(f.propagate(s.imu[k]) == fusion::PredictStatus::Ok);
+    if (i < s.rel.size() && k == at) {
+      if (i == 0) REQUIRE(f.clone_pose(s.rel[0].t_ns));
+      else if (f.update_relative(s.rel[i].t_ns, s.rel[i].zp, s.rel[i].zq, s.R) == UpdateStatus::Applied) ++applied;
+      else REQUIRE(f.clone_pose(s.rel[i].t_ns));
+      if (++i < s.rel.size()) at = s.rel[i].k + static_cast<size_t>(delay(rng));
+    }
+    const fusion::Ekf::BufferSizes b = f.buffer_sizes();
+    worst.snapshots = std::max(worst.snapshots, b.snapshots);
+    worst.imu = std::max(worst.imu, b.imu);
+    worst.events = std::max(worst.events, b.events);
+  }
+  REQUIRE(i == s.rel.size());
+  REQUIRE(applied >= static_cast<int>(s.rel.size()) - 3);
+  // buffer_s of samples (400 Hz), of events (10 Hz) and of snapshots (one per
+  // sample and per update), plus the one kept at or before the horizon.
+  const double B = opt.buffer_s;
+  std::printf("[relative][delayed] 60 s: at most %zu snapshots, %zu IMU samples, %zu events buffered (buffer %.1f s)\n",
+              worst.snapshots, worst.imu, worst.events, B);
+  REQUIRE(worst.imu <= static_cast<size_t>(B * 400) + 1);
+  REQUIRE(worst.events <= static_cast<size_t>(B * 10) + 2);
+  REQUIRE(worst.snapshots <= static_cast<size_t>(B * (400 + 10)) + 3);
+  // And the buffer is really used: at least buffer_s of samples is kept.
+  REQUIRE(worst.imu >= static_cast<size_t>(B * 400));
+  // Relative poses only: the position drifts slowly (IMU-only: hundreds of metres after 60 s).
+  REQUIRE((f.state().p_w_i - s.path->at(1e-9 * static_cast<double>(s.imu.back().t_ns)).p_w_b).norm() < 1.0);
 }

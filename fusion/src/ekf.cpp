@@ -260,7 +260,10 @@ InitStatus Ekf::initialize(const NominalState& x, const Matrix25d& P) {
   clone_ = CloneState{};
   history_.clear();
   imu_.clear();
-  poses_.clear();
+  events_.clear();
+  has_relative_ = false;
+  last_relative_ns_ = 0;
+  hold_prune_ = false;
   info_ = UpdateInfo{};
   initialized_ = true;
   push_snapshot();
@@ -269,7 +272,9 @@ InitStatus Ekf::initialize(const NominalState& x, const Matrix25d& P) {
 
 void Ekf::push_snapshot() {
   history_.push_back(Snapshot{x_, P_, clone_, prev_, has_prev_});
-  prune();
+  // While an event is tried (replay, extrapolation) the buffer's prefix
+  // must stay put so a rejection can be undone; the caller prunes after.
+  if (!hold_prune_) prune();
 }
 
 void Ekf::prune() {
@@ -277,7 +282,8 @@ void Ekf::prune() {
   while (history_.size() > 1 && history_[1].x.t_ns <= horizon) history_.pop_front();
   const int64_t oldest = history_.front().x.t_ns;
   while (!imu_.empty() && imu_.front().t_ns <= oldest) imu_.pop_front();
-  while (!poses_.empty() && poses_.front().t_ns <= oldest) poses_.pop_front();
+  // Events at the oldest snapshot's time are in it (it is the last at its time).
+  while (!events_.empty() && events_.front().t_ns <= oldest) events_.pop_front();
 }
 
 bool Ekf::step(const ImuSample& s, double* dt_out) {
@@ -441,24 +447,43 @@ UpdateStatus Ekf::iterate(const Residual& residual, const Matrix6d& Rm, UpdateIn
   return UpdateStatus::Applied;
 }
 
-UpdateStatus Ekf::apply(const Pose& m, UpdateInfo* info, bool gate) {
+UpdateStatus Ekf::apply(const Event& m, UpdateInfo* info, bool gate) {
   const Vector3d& p_i_c = opt_.p_i_c;
-  auto residual = [&](const NominalState& x, const PoseClone&, Matrix6x25d* Hx, Matrix6d* Hc) {
-    Hc->setZero();  // an absolute pose does not see the clone
-    return pose_residual(x, p_i_c, m.p, m.q, Hx);
-  };
-  return iterate(residual, m.R, info, gate);
+  switch (m.kind) {
+    case EventKind::Absolute: {
+      auto residual = [&](const NominalState& x, const PoseClone&, Matrix6x25d* Hx, Matrix6d* Hc) {
+        Hc->setZero();  // an absolute pose does not see the clone
+        return pose_residual(x, p_i_c, m.p, m.q, Hx);
+      };
+      return iterate(residual, m.R, info, gate);
+    }
+    case EventKind::Relative: {
+      if (!clone_.active) return UpdateStatus::NoClone;
+      auto residual = [&](const NominalState& x, const PoseClone& c, Matrix6x25d* Hx, Matrix6d* Hc) {
+        return relative_residual(c, x, p_i_c, m.p, m.q, Hx, Hc);
+      };
+      const UpdateStatus st = iterate(residual, m.R, info, gate);
+      if (st != UpdateStatus::Applied) return st;
+      if (m.reclone) {
+        take_clone();
+      } else {
+        clone_.active = false;
+        set_clone_snapshot();
+      }
+      return st;
+    }
+    case EventKind::Clone:
+      take_clone();
+      return UpdateStatus::Applied;
+    case EventKind::Drop:
+      clone_.active = false;
+      set_clone_snapshot();
+      return UpdateStatus::Applied;
+  }
+  return UpdateStatus::NumericalFailure;
 }
 
-void Ekf::restart_history() {
-  history_.clear();
-  imu_.clear();
-  poses_.clear();
-  push_snapshot();
-}
-
-bool Ekf::clone_pose() {
-  if (!initialized_ || (has_imu_ && x_.t_ns > last_imu_ns_)) return false;
+void Ekf::take_clone() {
   clone_.active = true;
   clone_.c = PoseClone{x_.t_ns, x_.p_w_i, x_.q_w_i};
   // The clone error equals the current [dp; dtheta]: copy those rows / columns.
@@ -470,8 +495,42 @@ bool Ekf::clone_pose() {
       clone_.P_cc.block<3, 3>(3 * j, 3 * k) = P_.block<3, 3>(src, src2);
     }
   }
-  restart_history();
+  set_clone_snapshot();
+}
+
+void Ekf::set_clone_snapshot() {
+  // The last snapshot is the current state (a replay restores the last one
+  // at a time, so one per time suffices).
+  if (!history_.empty() && history_.back().x.t_ns == x_.t_ns) {
+    history_.back().clone = clone_;
+  } else {
+    push_snapshot();
+  }
+}
+
+bool Ekf::clone_pose(int64_t t_ns) {
+  if (!initialized_) return false;
+  if (has_relative_ && t_ns < last_relative_ns_) return false;
+  UpdateInfo scratch;
+  const Event m{EventKind::Clone, t_ns, Vector3d::Zero(), Quaterniond::Identity(), Matrix6d::Zero(), false};
+  if (fuse(m, &scratch) != UpdateStatus::Applied) return false;
+  has_relative_ = true;
+  last_relative_ns_ = t_ns;
   return true;
+}
+
+bool Ekf::clone_pose() {
+  if (!initialized_ || (has_imu_ && x_.t_ns > last_imu_ns_)) return false;
+  return clone_pose(x_.t_ns);
+}
+
+void Ekf::drop_clone() {
+  if (!initialized_ || !clone_.active) return;
+  UpdateInfo scratch;
+  const Event m{EventKind::Drop, x_.t_ns, Vector3d::Zero(), Quaterniond::Identity(), Matrix6d::Zero(), false};
+  if (fuse(m, &scratch) != UpdateStatus::Applied) return;
+  has_relative_ = true;
+  last_relative_ns_ = std::max(last_relative_ns_, m.t_ns);
 }
 
 UpdateStatus Ekf::update_relative(const Vector3d& p_rel, const Quaterniond& q_rel, const Matrix6d& R, bool reclone) {
@@ -480,36 +539,60 @@ UpdateStatus Ekf::update_relative(const Vector3d& p_rel, const Quaterniond& q_re
     info_.status = s;
     return s;
   };
+  // The checks in their original order (callers count the statuses).
   if (!initialized_) return done(UpdateStatus::NotInitialized);
   if (!clone_.active) return done(UpdateStatus::NoClone);
   if (!p_rel.allFinite() || !finite_q(q_rel) || q_rel.norm() < 1e-6) return done(UpdateStatus::InvalidMeasurement);
   if (!R.allFinite() || !spd(R)) return done(UpdateStatus::InvalidCovariance);
   if (has_imu_ && x_.t_ns > last_imu_ns_) return done(UpdateStatus::TooNew);
-  const Vector3d& p_i_c = opt_.p_i_c;
-  const Quaterniond zq = q_rel.normalized();
-  auto residual = [&](const NominalState& x, const PoseClone& c, Matrix6x25d* Hx, Matrix6d* Hc) {
-    return relative_residual(c, x, p_i_c, p_rel, zq, Hx, Hc);
+  return update_relative(x_.t_ns, p_rel, q_rel, R, reclone);
+}
+
+UpdateStatus Ekf::update_relative(int64_t t_ns, const Vector3d& p_rel, const Quaterniond& q_rel, const Matrix6d& R,
+                                  bool reclone) {
+  info_ = UpdateInfo{};
+  auto done = [this](UpdateStatus s) {
+    info_.status = s;
+    return s;
   };
+  if (!initialized_) return done(UpdateStatus::NotInitialized);
+  if (!p_rel.allFinite() || !finite_q(q_rel) || q_rel.norm() < 1e-6) return done(UpdateStatus::InvalidMeasurement);
+  if (!R.allFinite() || !spd(R)) return done(UpdateStatus::InvalidCovariance);
+  // Older than its clone (or a later relative event): it would be applied against the wrong clone.
+  if (has_relative_ && t_ns < last_relative_ns_) return done(UpdateStatus::TooOld);
+  if (history_.front().x.t_ns > t_ns) return done(UpdateStatus::TooOld);
+  if (t_ns > x_.t_ns && ns_to_s(t_ns - x_.t_ns) > opt_.max_extrapolation_s) return done(UpdateStatus::TooNew);
+  // No relative event lies after t_ns, so the clone held at t_ns is the current one.
+  if (!clone_.active) return done(UpdateStatus::NoClone);
+  const Event m{EventKind::Relative, t_ns, p_rel, q_rel.normalized(), 0.5 * (R + R.transpose()), reclone};
   info_.gate_bypassed =
       opt_.max_consecutive_outliers > 0 && consecutive_rel_outliers_ >= opt_.max_consecutive_outliers;
-  const UpdateStatus st = iterate(residual, 0.5 * (R + R.transpose()), &info_, !info_.gate_bypassed);
+  const UpdateStatus st = fuse(m, &info_);
   if (st == UpdateStatus::Outlier) ++consecutive_rel_outliers_;
   if (st != UpdateStatus::Applied) return done(st);
   consecutive_rel_outliers_ = 0;
-  if (reclone) {
-    clone_pose();
-  } else {
-    clone_.active = false;
-    restart_history();
-  }
+  has_relative_ = true;
+  last_relative_ns_ = t_ns;
   return done(st);
 }
 
-bool Ekf::replay_from(int64_t t_ns, const Pose* fresh, UpdateInfo* fresh_info) {
+bool Ekf::replay_from(int64_t t_ns, const Event* fresh, UpdateInfo* fresh_info) {
   size_t j = history_.size();
   while (j > 0 && history_[j - 1].x.t_ns > t_ns) --j;
   if (j == 0) return false;
   const Snapshot snap = history_[j - 1];
+  // What a rejected fresh event must put back: the current state, the
+  // snapshots after snap and the later events.
+  struct Kept {
+    NominalState x;
+    Matrix25d P;
+    CloneState clone;
+    ImuSample prev;
+    bool has_prev;
+  };
+  const Kept kept{x_, P_, clone_, prev_, has_prev_};
+  std::vector<Snapshot> tail;
+  if (fresh != nullptr) tail.assign(history_.begin() + static_cast<std::ptrdiff_t>(j), history_.end());
   history_.erase(history_.begin() + static_cast<std::ptrdiff_t>(j), history_.end());
   x_ = snap.x;
   P_ = snap.P;
@@ -517,37 +600,41 @@ bool Ekf::replay_from(int64_t t_ns, const Pose* fresh, UpdateInfo* fresh_info) {
   prev_ = snap.prev;
   has_prev_ = snap.has_prev;
 
-  std::vector<Pose> poses;
-  while (!poses_.empty() && poses_.back().t_ns > snap.x.t_ns) {
-    poses.push_back(poses_.back());
-    poses_.pop_back();
+  std::vector<Event> events;
+  while (!events_.empty() && events_.back().t_ns > snap.x.t_ns) {
+    events.push_back(events_.back());
+    events_.pop_back();
   }
-  std::reverse(poses.begin(), poses.end());
-  size_t fresh_index = poses.size() + 1;
+  std::reverse(events.begin(), events.end());
+  const std::vector<Event> later = fresh != nullptr ? events : std::vector<Event>{};
+  size_t fresh_index = events.size() + 1;
   if (fresh != nullptr) {
-    // After the poses of equal time, which were applied first originally.
-    auto pos = std::upper_bound(poses.begin(), poses.end(), fresh->t_ns,
-                                [](int64_t t, const Pose& p) { return t < p.t_ns; });
-    fresh_index = static_cast<size_t>(pos - poses.begin());
-    poses.insert(pos, *fresh);
+    // After the events of equal time, which were applied first originally.
+    auto pos = std::upper_bound(events.begin(), events.end(), fresh->t_ns,
+                                [](int64_t t, const Event& p) { return t < p.t_ns; });
+    fresh_index = static_cast<size_t>(pos - events.begin());
+    events.insert(pos, *fresh);
   }
   std::vector<ImuSample> samples;
   for (const ImuSample& s : imu_)
     if (s.t_ns > snap.x.t_ns) samples.push_back(s);
 
+  const bool held = hold_prune_;
+  hold_prune_ = true;
   size_t k = 0, m = 0;
   int replayed_imu = 0, replayed_poses = 0;
-  while (m < poses.size() || k < samples.size()) {
-    if (m < poses.size() && (k == samples.size() || poses[m].t_ns < samples[k].t_ns)) {
+  while (m < events.size() || k < samples.size()) {
+    if (m < events.size() && (k == samples.size() || events[m].t_ns < samples[k].t_ns)) {
       UpdateInfo scratch;
       UpdateInfo* info = (m == fresh_index) ? fresh_info : &scratch;
       UpdateStatus st = UpdateStatus::NumericalFailure;
-      // Re-applied poses passed (or bypassed) the gate before: not gated again.
+      // Re-applied updates passed (or bypassed) the gate before: not gated again.
       const bool gate = (m == fresh_index) && !fresh_info->gate_bypassed;
-      if (advance_to(poses[m].t_ns, k < samples.size() ? &samples[k] : nullptr)) st = apply(poses[m], info, gate);
+      if (advance_to(events[m].t_ns, k < samples.size() ? &samples[k] : nullptr)) st = apply(events[m], info, gate);
       info->status = st;
-      if (st == UpdateStatus::Applied) poses_.push_back(poses[m]);
-      if (m != fresh_index) ++replayed_poses;
+      if (st == UpdateStatus::Applied) events_.push_back(events[m]);
+      const bool measurement = events[m].kind == EventKind::Absolute || events[m].kind == EventKind::Relative;
+      if (m != fresh_index && measurement) ++replayed_poses;
       ++m;
     } else {
       step(samples[k], nullptr);
@@ -555,6 +642,21 @@ bool Ekf::replay_from(int64_t t_ns, const Pose* fresh, UpdateInfo* fresh_info) {
       ++k;
     }
   }
+  hold_prune_ = held;
+  if (fresh != nullptr && fresh_info->status != UpdateStatus::Applied) {
+    // Rejected: exactly as before (a replay without it could still differ by
+    // the step split at its time).
+    history_.resize(j);
+    history_.insert(history_.end(), tail.begin(), tail.end());
+    while (!events_.empty() && events_.back().t_ns > snap.x.t_ns) events_.pop_back();
+    events_.insert(events_.end(), later.begin(), later.end());
+    x_ = kept.x;
+    P_ = kept.P;
+    clone_ = kept.clone;
+    prev_ = kept.prev;
+    has_prev_ = kept.has_prev;
+  }
+  if (!hold_prune_) prune();
   fresh_info->replayed_imu = replayed_imu;
   fresh_info->replayed_poses = replayed_poses;
   return true;
@@ -569,21 +671,19 @@ UpdateStatus Ekf::update_pose(int64_t t_ns, const Vector3d& p_v_c, const Quatern
   if (!initialized_) return done(UpdateStatus::NotInitialized);
   if (!p_v_c.allFinite() || !finite_q(q_v_c) || q_v_c.norm() < 1e-6) return done(UpdateStatus::InvalidMeasurement);
   if (!R.allFinite() || !spd(R)) return done(UpdateStatus::InvalidCovariance);
-  const Pose m{t_ns, p_v_c, q_v_c.normalized(), 0.5 * (R + R.transpose())};
+  const Event m{EventKind::Absolute, t_ns, p_v_c, q_v_c.normalized(), 0.5 * (R + R.transpose()), false};
   info_.gate_bypassed = opt_.max_consecutive_outliers > 0 && consecutive_outliers_ >= opt_.max_consecutive_outliers;
-  const UpdateStatus st = fuse(m);
+  const UpdateStatus st = fuse(m, &info_);
   if (st == UpdateStatus::Outlier) ++consecutive_outliers_;
   else if (st == UpdateStatus::Applied) consecutive_outliers_ = 0;
   return done(st);
 }
 
-UpdateStatus Ekf::fuse(const Pose& m) {
+UpdateStatus Ekf::fuse(const Event& m, UpdateInfo* info) {
   const int64_t t_ns = m.t_ns;
-  auto done = [](UpdateStatus s) { return s; };
-
   if (t_ns >= x_.t_ns) {
-    if (ns_to_s(t_ns - x_.t_ns) > opt_.max_extrapolation_s) return done(UpdateStatus::TooNew);
-    // Kept to undo the extrapolation if the pose is not applied.
+    if (ns_to_s(t_ns - x_.t_ns) > opt_.max_extrapolation_s) return UpdateStatus::TooNew;
+    // Kept to undo the extrapolation if the event is not applied.
     const NominalState x_keep = x_;
     const Matrix25d P_keep = P_;
     const CloneState clone_keep = clone_;
@@ -591,7 +691,10 @@ UpdateStatus Ekf::fuse(const Pose& m) {
     const bool has_prev_keep = has_prev_;
     const size_t hist_keep = history_.size();
     UpdateStatus st = UpdateStatus::TooNew;
-    if (advance_to(t_ns, nullptr)) st = apply(m, &info_, !info_.gate_bypassed);
+    const bool held = hold_prune_;
+    hold_prune_ = true;
+    if (advance_to(t_ns, nullptr)) st = apply(m, info, !info->gate_bypassed);
+    hold_prune_ = held;
     if (st != UpdateStatus::Applied) {
       x_ = x_keep;
       P_ = P_keep;
@@ -599,14 +702,15 @@ UpdateStatus Ekf::fuse(const Pose& m) {
       prev_ = prev_keep;
       has_prev_ = has_prev_keep;
       if (history_.size() > hist_keep) history_.resize(hist_keep);
-      return done(st);
+      return st;
     }
-    poses_.push_back(m);
-    return done(st);
+    events_.push_back(m);
+    if (!hold_prune_) prune();
+    return st;
   }
-  if (history_.front().x.t_ns > t_ns) return done(UpdateStatus::TooOld);
-  if (!replay_from(t_ns, &m, &info_)) return done(UpdateStatus::TooOld);
-  return info_.status;
+  if (history_.front().x.t_ns > t_ns) return UpdateStatus::TooOld;
+  if (!replay_from(t_ns, &m, info)) return UpdateStatus::TooOld;
+  return info->status;
 }
 
 GravityAlignment attitude_from_gravity(const std::vector<ImuSample>& samples, const Vector3d& gravity_w,

@@ -30,10 +30,29 @@
 // - Relative mode (stochastic cloning): fusion/relative.hpp.
 // - Time: int64 nanoseconds. The filter's time is that of its last IMU
 //   sample (or of its last update, if that was slightly ahead).
+// - Delayed measurements (docs/fusion.md): the filter keeps buffer_s of
+//   snapshots (state, covariance, clone, rates), the IMU samples and a log of
+//   the applied events: absolute poses, clones, relative updates (with their
+//   reclone) and clone drops. An event older than the filter's time is applied
+//   at its own time: restore the last snapshot at or before it, apply it, then
+//   re-propagate the later samples and re-apply the later events in time order
+//   (equal times: in arrival order, IMU samples first), which gives exactly
+//   the result of in-order processing. Re-applied updates are not gated
+//   again. A fresh delayed update that is rejected (Outlier, failure) leaves
+//   the state exactly as it was. Nothing clears the buffer but time (and
+//   initialize), so memory stays bounded by buffer_s worth of samples,
+//   events and snapshots.
+// - Relative events (clone_pose, update_relative, drop_clone) must arrive in
+//   time order among themselves (a relative pose refers to the clone held at
+//   its time, i.e. the previous update's reclone); absolute poses and IMU
+//   samples may interleave with them freely. A relative update or clone
+//   older than the last relative event (so older than its clone) is TooOld
+//   (clone_pose: false), as is anything before the oldest snapshot.
 #pragma once
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <cstddef>
 #include <cstdint>
 #include <deque>
 #include <vector>
@@ -183,7 +202,7 @@ struct UpdateInfo {
   double mahalanobis_sq = 0;     // r^T S^-1 r at the first linearisation
   double last_step_norm = 0;     // norm of the last IEKF correction step
   int replayed_imu = 0;          // IMU samples re-propagated (delayed pose)
-  int replayed_poses = 0;        // later poses re-applied (delayed pose)
+  int replayed_poses = 0;        // later poses (absolute or relative) re-applied (delayed pose)
   bool gate_bypassed = false;    // applied ungated after max_consecutive_outliers rejections
 };
 
@@ -203,31 +222,52 @@ class Ekf {
 
   // Fuses the camera pose T_v_c measured at t_ns with covariance R (see the
   // top of the file). A pose older than the filter's time is applied at its
-  // own time from the buffer, and later IMU samples and poses re-applied.
+  // own time from the buffer, and later IMU samples and events re-applied
+  // (also across clones and relative updates).
   UpdateStatus update_pose(int64_t t_ns, const Eigen::Vector3d& p_v_c, const Eigen::Quaterniond& q_v_c,
                            const Matrix6d& R);
 
-  // Relative mode (fusion/relative.hpp). clone_pose() clones p_w_i, q_w_i
-  // at the filter's time with their covariance and cross-covariance,
-  // replacing any clone; false (nothing done) if not initialized or if the
-  // state runs ahead of the last IMU sample. The clone stays fixed while
-  // its cross-covariance follows F, and absolute poses update it too.
-  // Cloning and applying a relative update clear the delayed-pose buffer
-  // (a replay from before them would lose them): update_pose older than
-  // the last clone returns TooOld.
+  // Relative mode (fusion/relative.hpp). clone_pose(t_ns) clones p_w_i,
+  // q_w_i at t_ns with their covariance and cross-covariance, replacing any
+  // clone; a t_ns in the past is applied from the buffer (restore the
+  // snapshot at t_ns, clone, re-propagate and re-apply the later samples
+  // and events), one up to max_extrapolation_s ahead by holding the last
+  // rates (as update_pose). false (nothing done) if not initialized, too new,
+  // before the buffer or older than the last relative event (top of file).
+  // The clone stays fixed while its cross-covariance follows F, and absolute
+  // poses update it too. clone_pose() clones at the filter's time; false if
+  // the state runs ahead of the last IMU sample.
+  bool clone_pose(int64_t t_ns);
   bool clone_pose();
-  void drop_clone() { clone_.active = false; }
+  // Drops the clone at the filter's time (logged, so a replay from before
+  // it drops it again); nothing if there is none.
+  void drop_clone();
   bool has_clone() const { return clone_.active; }
   const PoseClone& clone() const { return clone_.c; }
   const Matrix6d& clone_covariance() const { return clone_.P_cc; }
   const Matrix25x6d& clone_cross_covariance() const { return clone_.P_xc; }  // E[e_x e_c^T]
-  // Fuses z = T_v_c(clone)^-1 T_v_c(now) (p_rel in vision units) with
-  // covariance R at the filter's current time (call it right after the IMU
-  // sample nearest the camera frame), iterated and gated as update_pose.
-  // Applied: the clone is replaced by the current pose (reclone) or dropped.
-  // TooNew: the state runs ahead of the last IMU sample.
+  // Fuses z = T_v_c(clone)^-1 T_v_c(t_ns) (p_rel in vision units) with
+  // covariance R, iterated and gated as update_pose, against the clone held
+  // at t_ns. Older than the filter's time: applied at t_ns from the buffer
+  // (the snapshot there carries the clone), recloned there if asked, later
+  // samples and events re-applied; up to max_extrapolation_s ahead: the
+  // last rates held. Applied: the clone is replaced by the pose at t_ns
+  // (reclone) or dropped. TooOld: older than the last relative event (e.g.
+  // its clone) or than the buffer; TooNew: beyond max_extrapolation_s;
+  // NoClone: no clone held. Rejected: the state is untouched.
+  UpdateStatus update_relative(int64_t t_ns, const Eigen::Vector3d& p_rel, const Eigen::Quaterniond& q_rel,
+                               const Matrix6d& R, bool reclone = true);
+  // The same at the filter's current time (call it right after the IMU
+  // sample nearest the camera frame); TooNew if the state runs ahead of the
+  // last IMU sample.
   UpdateStatus update_relative(const Eigen::Vector3d& p_rel, const Eigen::Quaterniond& q_rel, const Matrix6d& R,
                                bool reclone = true);
+
+  // Sizes of the delayed-measurement buffers (each bounded by buffer_s).
+  struct BufferSizes {
+    size_t snapshots = 0, imu = 0, events = 0;
+  };
+  BufferSizes buffer_sizes() const { return BufferSizes{history_.size(), imu_.size(), events_.size()}; }
 
   const NominalState& state() const { return x_; }
   const Matrix25d& covariance() const { return P_; }
@@ -235,11 +275,15 @@ class Ekf {
   const EkfOptions& options() const { return opt_; }
 
  private:
-  struct Pose {
+  enum class EventKind { Absolute, Relative, Clone, Drop };
+  // A logged event (p, q, R: the measurement of Absolute / Relative).
+  struct Event {
+    EventKind kind;
     int64_t t_ns;
     Eigen::Vector3d p;
     Eigen::Quaterniond q;
     Matrix6d R;
+    bool reclone;  // Relative: clone at t_ns once applied
   };
   struct CloneState {
     bool active = false;
@@ -258,17 +302,24 @@ class Ekf {
   bool step(const ImuSample& s, double* dt_out);
   // Holds / interpolates the rates up to t (next: the following sample, if known).
   bool advance_to(int64_t t_ns, const ImuSample* next);
-  UpdateStatus apply(const Pose& m, UpdateInfo* info, bool gate);
+  // Applies one event at the current time (gate: Mahalanobis test on).
+  UpdateStatus apply(const Event& m, UpdateInfo* info, bool gate);
   // The iterated update over the state and, if active, the clone. residual
   // returns r and fills -dr/de_x, -dr/de_c.
   template <class Residual>
   UpdateStatus iterate(const Residual& residual, const Matrix6d& R, UpdateInfo* info, bool gate);
-  void restart_history();  // keeps only the current snapshot
-  UpdateStatus fuse(const Pose& m);  // the time handling of update_pose
+  void take_clone();  // clones the current pose (the snapshot of now follows)
+  void set_clone_snapshot();  // the clone changed: refresh the snapshot of now
+  // The time handling of every event (fresh outcome in info, whose
+  // gate_bypassed says whether to gate).
+  UpdateStatus fuse(const Event& m, UpdateInfo* info);
+  UpdateStatus relative_event(int64_t t_ns, const Eigen::Vector3d& p_rel, const Eigen::Quaterniond& q_rel,
+                              const Matrix6d& R, bool reclone);
   // Restores the last snapshot at or before t_ns and re-processes the later
-  // IMU samples and poses (plus `fresh`, whose outcome goes to `fresh_info`).
+  // IMU samples and events (plus `fresh`, whose outcome goes to `fresh_info`;
+  // if it is not applied everything is put back as it was).
   // False if no snapshot is old enough (state untouched).
-  bool replay_from(int64_t t_ns, const Pose* fresh, UpdateInfo* fresh_info);
+  bool replay_from(int64_t t_ns, const Event* fresh, UpdateInfo* fresh_info);
   void push_snapshot();
   void prune();
 
@@ -286,7 +337,10 @@ class Ekf {
   UpdateInfo info_;
   std::deque<Snapshot> history_;   // after every step / update, in time order
   std::deque<ImuSample> imu_;      // samples received, in time order
-  std::deque<Pose> poses_;         // applied poses, in time order
+  std::deque<Event> events_;       // applied events, in time order
+  int64_t last_relative_ns_ = 0;   // time of the newest relative event (if has_relative_)
+  bool has_relative_ = false;
+  bool hold_prune_ = false;        // pruning waits (replay, trial update) so a rejection can be undone
 };
 
 // Attitude from gravity while still: the mean accelerometer a_m measures

@@ -16,6 +16,10 @@
 //   information on the vision frame's pose.
 // - Its 6x6 covariance is over [dp (vision units, camera-k frame); dtheta
 //   (right of q_rel)]; residual r = [z_p - h_p; Log(h_q^-1 z_q)].
+// - The filter side (Ekf::clone_pose, Ekf::update_relative, fusion/ekf.hpp)
+//   takes timestamps: a late relative pose is applied at its own time from
+//   the buffer (the snapshot there carries the clone) and the later IMU
+//   samples and events re-applied; relative poses arrive in their time order.
 #pragma once
 
 #include <Eigen/Core>
