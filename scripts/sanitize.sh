@@ -32,8 +32,10 @@ export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 # Skipped here only: three tests whose assertions are wall-clock budgets of
 # the Release build (microseconds per spline evaluation, milliseconds per
 # pose optimisation and bundle adjustment), which the sanitizers' slowdown
-# breaks by design; everything else they check runs in `make test`.
-timing_only='^(spline: at\(\) costs microseconds|pose: optimize_pose time for 100, 200, 300 points|bundle adjustment: time for 5 keyframes x 200 points, and the time budget)$'
+# breaks by design; and the memory-flatness check of a 60-s run, since
+# ASan's quarantine of freed memory (256 MB) grows the resident set by
+# design. Everything else they check runs in `make test`.
+timing_only='^(spline: at\(\) costs microseconds|pose: optimize_pose time for 100, 200, 300 points|bundle adjustment: time for 5 keyframes x 200 points, and the time budget|cli_long_run)$'
 rc=0
 # shellcheck disable=SC2086
 (cd "$build" && ctest --output-on-failure -j "$jobs" --timeout 1500 -E "$timing_only" ${CTEST_ARGS:-}) || rc=$?

@@ -154,3 +154,9 @@ target_link_libraries(test_reliability_inputs PRIVATE fpsp dataset eval test_mai
 target_include_directories(test_reliability_inputs PRIVATE ${PROJECT_SOURCE_DIR}/fuzz)
 target_compile_definitions(test_reliability_inputs PRIVATE BITVIO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 catch_discover_tests(test_reliability_inputs)
+# The bad-input catalogue (tests/cli/test_bad_inputs.sh, docs/reliability.md).
+add_test(NAME cli_bad_inputs
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/test_bad_inputs.sh $<TARGET_FILE:fpsp_cli> $<TARGET_FILE:bitvio_cli>
+                 $<TARGET_FILE:fpsp_cli_check> ${PROJECT_SOURCE_DIR})
+# Memory stays flat over a 60-s run (tests/cli/test_long_run.sh, docs/reliability.md "Long runs").
+add_test(NAME cli_long_run COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/test_long_run.sh $<TARGET_FILE:bitvio_cli>)

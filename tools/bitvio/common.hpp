@@ -7,6 +7,7 @@
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <system_error>
 
 #include "eval/metrics.hpp"
 #include "json.hpp"
@@ -51,6 +52,28 @@ inline void write_text(const std::string& path, const std::string& text) {
   if (!f || !(f << text)) throw std::runtime_error(path + ": cannot write");
 }
 
+// The mav0 folder of an EuRoC sequence given as its root or as mav0 itself
+// (as dataset::read_euroc finds it).
+inline std::filesystem::path euroc_mav0(const std::filesystem::path& root) {
+  std::error_code ec;
+  return std::filesystem::is_directory(root / "mav0", ec) ? root / "mav0" : root;
+}
+
+// The reader takes what is present, so an IMU or ground-truth data.csv that
+// is there but holds no data row (only its header, or nothing: a truncated
+// copy) would quietly mean "no IMU" or "no ground truth". Refused by name.
+inline void require_rows_if_present(const std::filesystem::path& file) {
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(file, ec)) return;
+  std::ifstream in(file, std::ios::binary);
+  std::string line;
+  while (std::getline(in, line)) {
+    const size_t p = line.find_first_not_of(" \t\r");
+    if (p != std::string::npos && line[p] != '#') return;
+  }
+  throw std::runtime_error(file.string() + ": no data rows (the file is there but empty or only a header)");
+}
+
 // A sequence to run: an EuRoC folder, or a simulator configuration (A..H,
 // circle, file:PATH, ... with the simulator options) rendered in memory into
 // seq_holder. label: what to call it.
@@ -59,7 +82,13 @@ inline std::unique_ptr<pipeline::FrameSource> open_source(const std::string& dat
   namespace fs = std::filesystem;
   if (!dataset.empty() && fs::is_directory(dataset)) {
     *label = dataset;
-    return std::make_unique<pipeline::EurocSource>(dataset);
+    auto src = std::make_unique<pipeline::EurocSource>(dataset);
+    const fs::path mav0 = euroc_mav0(dataset);
+    require_rows_if_present(mav0 / "imu0" / "data.csv");
+    std::error_code ec;
+    const fs::path gt = mav0 / "state_groundtruth_estimate0" / "data.csv";  // read_euroc's first choice
+    require_rows_if_present(fs::exists(gt, ec) ? gt : mav0 / "gt0" / "data.csv");
+    return src;
   }
   if (!dataset.empty() && dataset.rfind("file:", 0) != 0 && dataset.find('/') != std::string::npos)
     throw std::runtime_error(dataset + ": no such EuRoC folder (or give a simulator trajectory: A..H, circle, file:PATH, ...)");

@@ -8,6 +8,7 @@
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <system_error>
 #include <vector>
 
 #include "common.hpp"
@@ -315,6 +316,16 @@ void write_frame_row(std::ofstream& f, const pipeline::VioFrame& v) {
     << v.filter_us << ',' << (v.vo_fault == pipeline::VoFault::None ? "" : pipeline::to_string(v.vo_fault)) << '\n';
 }
 
+// What the closing table needs is the statistics: a sequence's trajectories
+// and series are freed once its files and report are written, so a run of
+// several sequences holds those of one at a time.
+void keep_statistics(pipeline::VioRunResult* r) {
+  for (eval::Trajectory* t : {&r->vo.estimate, &r->vo.groundtruth, &r->bitvio, &r->imu_only}) eval::Trajectory().swap(*t);
+  for (std::optional<eval::EvalResult>* e : {&r->vo.ate_sim3, &r->bitvio_se3, &r->bitvio_sim3, &r->imu_only_se3,
+                                             &r->bitvio_se3_on_bitvo_frames})
+    if (*e) pipeline::drop_series(&**e);
+}
+
 std::string cell(const std::optional<eval::EvalResult>& e, bool median) {
   if (!e) return "     -";
   char b[32];
@@ -442,7 +453,7 @@ void add_run_options(CLI::App* c, RunArgs& a) {
   c->add_option("--out", a.out, "write DIR/<sequence>/{bitvo,bitvio,imu_only,groundtruth}.tum, plots and DIR/report.json")
       ->type_name("DIR");
   c->add_option("--mode", a.mode, "fusion of BIT-VO's poses: relative | absolute (default relative)");
-  c->add_option("--relative-interval", a.relative_interval, "s between the two poses of a relative measurement (default 0.1)");
+  c->add_option("--relative-interval", a.relative_interval, "s between the two poses of a relative measurement (default " + std::to_string(a.relative_interval) + ")");
   c->add_option("--vo-cov-scale", a.vo_covariance_scale,
                 "variance factor on BIT-VO's pose covariance before fusion (default " + std::to_string(a.vo_covariance_scale) + ")");
   c->add_option("--scale-rw", a.scale_random_walk,
@@ -493,6 +504,7 @@ int cmd_run(const RunArgs& a) {
   o.vo_covariance_scale = a.vo_covariance_scale;
   o.ekf.scale_random_walk = a.scale_random_walk;
   o.scale_window_s = a.scale_window;
+  o.keep_series = !a.out.empty() && !a.no_plots;  // only the plots draw them
   pipeline::SourceFaultOptions source_faults;
   make_faults(a.faults, &source_faults, &o.vo_faults);
   const bool faulty = source_faults.any() || o.vo_faults.any();
@@ -509,6 +521,10 @@ int cmd_run(const RunArgs& a) {
     std::unique_ptr<sim::Sequence> seq;
     std::string label;
     std::unique_ptr<pipeline::FrameSource> opened = open_source(d, a.sim, seq, &label);
+    std::error_code ec;
+    if (!opened->imu() && fs::is_directory(d, ec))  // name the file, not only the folder
+      throw std::runtime_error((euroc_mav0(d) / "imu0" / "data.csv").string() +
+                               ": no such file: the sequence has no IMU (BIT-VIO needs one; bitvio vo runs BIT-VO alone)");
     // Always through the decorator (with every fault off it delivers the
     // source unchanged), so the report counts the frames and samples read.
     auto src = std::make_unique<pipeline::FaultySource>(*opened, source_faults);
@@ -526,6 +542,7 @@ int cmd_run(const RunArgs& a) {
     const pipeline::SourceFaultCounts counts = src->counts();
     seqs.push(sequence_json(name, r, counts));
     if (faulty) fault_lines.push_back(faults_line(name, counts, r));
+    keep_statistics(&r);
     done.emplace_back(name, std::move(r));
   }
   Json report = Json::object();

@@ -600,6 +600,12 @@ fpsp::NoiseOptions parse_noise(const std::string& text) {
 // break the one-line error rule: load_image runs with stderr captured, and what
 // they said joins the error message (or is dropped when the image loads).
 fpsp::LoadedImage load_image_quietly(const std::string& path, int rows, int cols) {
+  {
+    // A file without read permission would read as "corrupt": say what it is.
+    std::error_code ec;
+    if (std::filesystem::is_regular_file(path, ec) && !std::ifstream(path, std::ios::binary))
+      throw CliError(path + ": cannot open for reading");
+  }
   std::fflush(stderr);
   std::FILE* tmp = std::tmpfile();
   const int saved = tmp ? dup(fileno(stderr)) : -1;
@@ -681,6 +687,7 @@ int cmd_run(const RunArgs& a) {
   {
     std::error_code ec;
     if (!std::filesystem::exists(a.image, ec)) throw CliError(a.image + ": no such image file");
+    if (std::filesystem::is_directory(a.image, ec)) throw CliError(a.image + ": is a directory, not an image file");
   }
   const fpsp::LoadedImage img = load_image_quietly(a.image, rows, cols);
   for (const auto& n : img.notices) std::fprintf(stderr, "fpsp: %s: %s\n", a.image.c_str(), n.c_str());

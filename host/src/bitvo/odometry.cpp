@@ -412,6 +412,12 @@ void Odometry::promote_tracks(FrameStats& s) {
   // At a keyframe: every track records its position; those with enough
   // parallax since their first keyframe are triangulated over all of them.
   Keyframe& now = kfs_.back();
+  // Records at keyframes that left the window are never read again (their
+  // poses are gone): dropped, else a track followed for minutes without
+  // gaining parallax (a hovering camera) grows a record every keyframe.
+  // Window ids are increasing, so "left" is "older than the first".
+  const int64_t oldest = kfs_.front().id;
+  for (Track& t : tracks_) std::erase_if(t.kf_obs, [oldest](const auto& o) { return o.first < oldest; });
   const double min_deg = s.inliers < opt_.starving_inliers ? opt_.starving_parallax_deg : opt_.new_point_min_parallax_deg;
   const double cos_min = std::cos(min_deg * kDeg);
   std::vector<Track> keep;

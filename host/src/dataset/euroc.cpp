@@ -1,10 +1,12 @@
 #include "dataset/euroc.hpp"
 
 #include <algorithm>
+#include <array>
 #include <charconv>
 #include <cmath>
 #include <fstream>
 #include <istream>
+#include <iterator>
 #include <limits>
 #include <map>
 #include <opencv2/imgcodecs.hpp>
@@ -394,7 +396,8 @@ CsvResult<ImageEntry> read_image_list_csv(std::istream& in, const fs::path& file
     e.list_file = csv;
     if (opt.check_images_exist) {
       std::error_code ec;
-      if (!fs::is_regular_file(e.path, ec)) throw RowError{"image " + e.path.string() + " does not exist"};
+      if (!fs::is_regular_file(e.path, ec))
+        throw RowError{"image " + e.path.string() + (fs::exists(e.path, ec) ? " is not a regular file" : " does not exist")};
     }
     return e;
   });
@@ -490,10 +493,80 @@ ImuNoise read_imu_yaml(std::istream& in, const fs::path& file) {
   return n;
 }
 
+namespace {
+
+// CRC-32 as PNG uses it (ISO 3309, reflected polynomial 0xEDB88320), four
+// bytes a step ("slicing by 4": a quarter of the byte-wise time, about 0.5 ms
+// for a 360 kB EuRoC frame against about 4 ms to decode it).
+uint32_t png_crc(const uint8_t* p, size_t n) {
+  static constexpr auto tab = [] {
+    std::array<std::array<uint32_t, 256>, 4> t{};
+    for (uint32_t i = 0; i < 256; ++i) {
+      uint32_t c = i;
+      for (int k = 0; k < 8; ++k) c = (c & 1u) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
+      t[0][i] = c;
+    }
+    for (size_t k = 1; k < 4; ++k)
+      for (size_t i = 0; i < 256; ++i) t[k][i] = (t[k - 1][i] >> 8) ^ t[0][t[k - 1][i] & 0xFFu];
+    return t;
+  }();
+  uint32_t c = 0xFFFFFFFFu;
+  size_t i = 0;
+  for (; i + 4 <= n; i += 4) {
+    c ^= uint32_t{p[i]} | uint32_t{p[i + 1]} << 8 | uint32_t{p[i + 2]} << 16 | uint32_t{p[i + 3]} << 24;
+    c = tab[3][c & 0xFFu] ^ tab[2][(c >> 8) & 0xFFu] ^ tab[1][(c >> 16) & 0xFFu] ^ tab[0][c >> 24];
+  }
+  for (; i < n; ++i) c = tab[0][(c ^ p[i]) & 0xFFu] ^ (c >> 8);
+  return c ^ 0xFFFFFFFFu;
+}
+
+// libpng reports a truncated or damaged file on stderr itself before OpenCV
+// returns an empty image, which would give the tools' one-line errors a
+// second line naming no file. So a PNG's chunks (lengths, CRCs, the closing
+// IEND) are checked before it is decoded. "" when sound, or when the bytes
+// are not a PNG at all (OpenCV then decides).
+std::string png_problem(const std::vector<uint8_t>& b) {
+  static constexpr uint8_t kSignature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1A, '\n'};
+  if (b.size() < 8 || !std::equal(kSignature, kSignature + 8, b.begin())) return "";
+  auto be32 = [&](size_t at) {
+    return uint32_t{b[at]} << 24 | uint32_t{b[at + 1]} << 16 | uint32_t{b[at + 2]} << 8 | uint32_t{b[at + 3]};
+  };
+  for (size_t at = 8;;) {
+    if (b.size() - at < 12)
+      return "truncated PNG: the file ends at byte " + std::to_string(b.size()) + ", before its IEND chunk";
+    const uint32_t len = be32(at);
+    std::string type(reinterpret_cast<const char*>(&b[at + 4]), 4);
+    if (!std::all_of(type.begin(), type.end(), [](char c) { return (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z'); }))
+      type = "?";  // damaged: not a chunk name worth printing
+    const std::string chunk = "chunk '" + type + "' at byte " + std::to_string(at);
+    if (len > b.size() - at - 12)
+      return "truncated PNG: " + chunk + " holds " + std::to_string(len) + " bytes, the file ends at byte " +
+             std::to_string(b.size());
+    if (png_crc(&b[at + 4], size_t{len} + 4) != be32(at + 8 + len)) return "damaged PNG: " + chunk + " fails its CRC check";
+    if (type == "IEND") return "";
+    at += 12 + size_t{len};
+  }
+}
+
+}  // namespace
+
 GreyImage load_grey(const fs::path& file) {
   std::error_code ec;
-  if (!fs::is_regular_file(file, ec)) throw Error(file.string() + ": no such image file");
-  cv::Mat m = cv::imread(file.string(), cv::IMREAD_UNCHANGED);
+  if (!fs::is_regular_file(file, ec))
+    throw Error(file.string() + (fs::exists(file, ec) ? ": not a regular file" : ": no such image file"));
+  std::vector<uint8_t> bytes;
+  {
+    std::ifstream in(file, std::ios::binary);
+    if (!in) throw Error(file.string() + ": cannot open for reading");
+    bytes.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+    if (in.bad()) throw Error(file.string() + ": read error");
+  }
+  const std::string problem = png_problem(bytes);
+  if (!problem.empty()) throw Error(file.string() + ": cannot decode image (unreadable or corrupt): " + problem);
+  if (bytes.size() > static_cast<size_t>(std::numeric_limits<int>::max()))
+    throw Error(file.string() + ": image file too large (over 2 GiB)");
+  cv::Mat m;
+  if (!bytes.empty()) m = cv::imdecode(cv::Mat(1, static_cast<int>(bytes.size()), CV_8U, bytes.data()), cv::IMREAD_UNCHANGED);
   if (m.empty()) throw Error(file.string() + ": cannot decode image (unreadable or corrupt)");
   if (m.channels() == 3 || m.channels() == 4) {
     cv::Mat g;

@@ -654,10 +654,13 @@ VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::functi
   if (!imu) throw std::invalid_argument(src.name() + ": the sequence has no IMU (BIT-VIO needs one; bitvio vo runs BIT-VO alone)");
   const auto wall0 = std::chrono::steady_clock::now();
   VoRunner vo(src.camera(), o.vo);
+  vo.reserve(src.size());
   Vio vio(o, *imu);
   VioRunResult r;
+  r.bitvio.reserve(src.size());
+  r.imu_only.reserve(src.size());
   SourceFrame sf;
-  std::vector<double> filter_us;
+  TimingMedian filter_us;
   std::optional<int64_t> t0, t1;
   VoFaultInjector vo_faults(o.vo_faults);
   while (src.next(sf)) {
@@ -667,7 +670,7 @@ VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::functi
     f.vo_fault = fault;
     if (!t0) t0 = sf.t_ns;
     t1 = sf.t_ns;
-    filter_us.push_back(f.filter_us);
+    filter_us.add(f.filter_us);
     r.pipeline_s += (vf.frontend_us + vf.stats.time_us + f.filter_us) * 1e-6;
     if (f.valid) {
       r.bitvio.push_back(f.T_w_c);
@@ -675,7 +678,7 @@ VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::functi
     }
     if (on_frame) on_frame(f);
   }
-  r.vo = vo.result();
+  r.vo = vo.take_result();
   r.init = vio.init();
   r.filter_start_s = vio.filter_start_s();
   r.fusion_start_s = vio.fusion_start_s();
@@ -687,20 +690,30 @@ VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::functi
   r.realignments = vio.realignments();
   r.warnings = vio.warnings();
   r.vo_faults = vo_faults.counts();
-  r.median_filter_us = eval::stats_of(filter_us).median;
+  r.median_filter_us = filter_us.median();
   if (t0) r.sequence_s = seconds(*t1 - *t0);
-  const eval::Trajectory& gt = r.vo.groundtruth;
-  r.bitvio_se3 = try_evaluate(gt, r.bitvio, eval::Alignment::SE3);
-  r.bitvio_sim3 = try_evaluate(gt, r.bitvio, eval::Alignment::Sim3);
-  r.imu_only_se3 = try_evaluate(gt, r.imu_only, eval::Alignment::SE3);
-  eval::Trajectory on_vo;
-  size_t k = 0;
-  for (const eval::Pose& p : r.bitvio) {  // both in frame order
-    while (k < r.vo.estimate.size() && r.vo.estimate[k].t_ns < p.t_ns) ++k;
-    if (k < r.vo.estimate.size() && r.vo.estimate[k].t_ns == p.t_ns) on_vo.push_back(p);
-  }
-  r.bitvio_se3_on_bitvo_frames = try_evaluate(gt, on_vo, eval::Alignment::SE3);
+  // Without the series, each evaluation's are freed as soon as it is done,
+  // so the end of a long run holds at most one set of them.
+  auto score = [&o](const eval::Trajectory& gt, const eval::Trajectory& est, eval::Alignment a) {
+    std::optional<eval::EvalResult> e = try_evaluate(gt, est, a);
+    if (e && !o.keep_series) drop_series(&*e);
+    return e;
+  };
   if (r.vo.ate_sim3) r.jitter_bitvo_m = eval::jitter_m(r.vo.ate_sim3->est_aligned);
+  if (r.vo.ate_sim3 && !o.keep_series) drop_series(&*r.vo.ate_sim3);
+  const eval::Trajectory& gt = r.vo.groundtruth;
+  r.bitvio_se3 = score(gt, r.bitvio, eval::Alignment::SE3);
+  r.bitvio_sim3 = score(gt, r.bitvio, eval::Alignment::Sim3);
+  r.imu_only_se3 = score(gt, r.imu_only, eval::Alignment::SE3);
+  {
+    eval::Trajectory on_vo;
+    size_t k = 0;
+    for (const eval::Pose& p : r.bitvio) {  // both in frame order
+      while (k < r.vo.estimate.size() && r.vo.estimate[k].t_ns < p.t_ns) ++k;
+      if (k < r.vo.estimate.size() && r.vo.estimate[k].t_ns == p.t_ns) on_vo.push_back(p);
+    }
+    r.bitvio_se3_on_bitvo_frames = score(gt, on_vo, eval::Alignment::SE3);
+  }
   r.jitter_bitvio_m = eval::jitter_m(r.bitvio);
   r.jitter_groundtruth_m = eval::jitter_m(gt);
   r.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <filesystem>
 #include <stdexcept>
+#include <utility>
 
 #include "fpsp/device.hpp"
 #include "fpsp/noise.hpp"
@@ -56,8 +57,8 @@ VoFrame VoRunner::process(const SourceFrame& sf) {
   vf.gt_T_w_c = sf.gt_T_w_c;
   if (r_.frames == 0) t_first_ = sf.t_ns;
   ++r_.frames;
-  host_us_.push_back(vf.stats.time_us);
-  fe_us_.push_back(vf.frontend_us);
+  host_us_.add(vf.stats.time_us);
+  fe_us_.add(vf.frontend_us);
   switch (vf.stats.status) {
     case bitvo::TrackingStatus::Lost: ++r_.lost; break;
     case bitvo::TrackingStatus::BadFrame: ++r_.bad_frames; break;
@@ -81,12 +82,34 @@ VoFrame VoRunner::process(const SourceFrame& sf) {
   return vf;
 }
 
+void VoRunner::reserve(size_t frames) {
+  r_.estimate.reserve(frames);
+  r_.groundtruth.reserve(frames);
+}
+
 VoRunResult VoRunner::result() const {
   VoRunResult r = r_;
-  r.median_host_us = eval::stats_of(host_us_).median;
-  r.median_frontend_us = eval::stats_of(fe_us_).median;
+  r.median_host_us = host_us_.median();
+  r.median_frontend_us = fe_us_.median();
   r.ate_sim3 = try_evaluate(r.groundtruth, r.estimate, eval::Alignment::Sim3);
   return r;
+}
+
+VoRunResult VoRunner::take_result() {
+  VoRunResult r = std::move(r_);
+  r_ = VoRunResult{};
+  r.median_host_us = host_us_.median();
+  r.median_frontend_us = fe_us_.median();
+  r.ate_sim3 = try_evaluate(r.groundtruth, r.estimate, eval::Alignment::Sim3);
+  return r;
+}
+
+void drop_series(eval::EvalResult* e) {
+  // swap with empties: clear() alone would keep the capacity
+  std::vector<double>().swap(e->t_s);
+  std::vector<double>().swap(e->ate_trans_series);
+  eval::Trajectory().swap(e->est_aligned);
+  eval::Trajectory().swap(e->gt_associated);
 }
 
 std::optional<eval::EvalResult> try_evaluate(const eval::Trajectory& gt, const eval::Trajectory& est, eval::Alignment a) {
@@ -106,12 +129,13 @@ std::optional<eval::EvalResult> try_evaluate(const eval::Trajectory& gt, const e
 VoRunResult run_vo(FrameSource& src, const VoRunOptions& o, const std::function<void(const VoFrame&)>& on_frame) {
   const auto wall0 = std::chrono::steady_clock::now();
   VoRunner runner(src.camera(), o);
+  runner.reserve(src.size());
   SourceFrame sf;
   while (src.next(sf)) {
     const VoFrame vf = runner.process(sf);
     if (on_frame) on_frame(vf);
   }
-  VoRunResult r = runner.result();
+  VoRunResult r = runner.take_result();
   r.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
   return r;
 }

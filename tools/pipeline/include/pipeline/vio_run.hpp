@@ -78,7 +78,12 @@ struct VioRunOptions {
   VoRunOptions vo;
   fusion::EkfOptions ekf = bitvo_ekf_options();  // imu noise, p_i_c and gravity_w are replaced by the source's
   VioMode mode = VioMode::Relative;
-  double relative_interval_s = 0.1;    // s, > 0: time between the two poses of a relative measurement
+  // s, > 0: time between the two poses of a relative measurement. BIT-VO's
+  // relative poses are better determined as parallax grows (translation
+  // direction error 28 -> 20 deg RMS from 0.1 to 0.2 s on the suite) while
+  // its rotation drifts (0.49 -> 0.60 deg); 0.2 s gave the lowest BIT-VIO
+  // error of 0.1, 0.2, 0.3 and 0.5 s (docs/results.md).
+  double relative_interval_s = 0.2;
   double absolute_interval_s = 0.0;    // s, >= 0: Absolute mode, least time between pose updates (0: every frame)
   // BIT-VO's covariance is its pixel-noise model (pose_optimizer.hpp); the
   // variance factor applied before fusion (measured on the suite: docs/results.md).
@@ -107,6 +112,11 @@ struct VioRunOptions {
   // Injected faults on BIT-VO's poses before the filter sees them (pipeline/faults.hpp;
   // off by default). BIT-VO's own trajectory (VioRunResult::vo) is as it computed it.
   VoFaultOptions vo_faults;
+  // Whether the EvalResults of VioRunResult keep their per-pose series
+  // (est_aligned, gt_associated, t_s, ate_trans_series: for plots). false:
+  // statistics only, which saves about 150 bytes per frame and evaluation
+  // at the end of a long run (the figures are the same).
+  bool keep_series = true;
   void validate() const;               // throws std::invalid_argument naming the field
 };
 

@@ -9,6 +9,11 @@
 // lists (the fields named p_w_b / q_w_b hold the camera's pose). ATE is
 // computed after a Sim(3) alignment (monocular: scale is unobservable).
 // Timestamps int64_t ns.
+//
+// Memory over long runs (docs/reliability.md, "Long runs"): what grows with
+// the run is only the trajectories kept for the TUM files and the ATE (one
+// eval::Pose, 64 bytes, per frame and trajectory); the per-frame times are
+// kept as bounded medians (pipeline/timing_median.hpp).
 #pragma once
 
 #include <cstdint>
@@ -23,6 +28,7 @@
 #include "eval/metrics.hpp"
 #include "kernels/front_end.hpp"
 #include "pipeline/source.hpp"
+#include "pipeline/timing_median.hpp"
 
 namespace pipeline {
 
@@ -60,9 +66,15 @@ class VoRunner {
  public:
   VoRunner(const dataset::PinholeRadTan& camera, const VoRunOptions& o);  // validates o
   VoFrame process(const SourceFrame& f);
+  // Room for this many frames in the trajectories (no reallocation, no
+  // copy; untouched pages stay out of the resident set).
+  void reserve(size_t frames);
   // Totals, medians and the Sim(3) ATE of everything processed so far
   // (wall_s is left to the caller).
   VoRunResult result() const;
+  // result() that moves the trajectories out instead of copying them: the
+  // runner's own are left empty (call it once, at the end).
+  VoRunResult take_result();
 
  private:
   VoRunOptions opt_;
@@ -71,7 +83,7 @@ class VoRunner {
   fpsp::Device dev_;
   fpsp::Image8 img_;
   VoRunResult r_;
-  std::vector<double> host_us_, fe_us_;
+  TimingMedian host_us_, fe_us_;
   int64_t t_first_ = 0;
   std::optional<Eigen::Vector3d> last_gt_;
 };
@@ -79,6 +91,10 @@ class VoRunner {
 // The Sim(3) ATE of `est` against `gt` (stamps associated within 0.1 ms), or
 // none with fewer than 3 pairs or a degenerate alignment.
 std::optional<eval::EvalResult> try_evaluate(const eval::Trajectory& gt, const eval::Trajectory& est, eval::Alignment a);
+
+// Drops e's per-pose series (t_s, ate_trans_series, est_aligned,
+// gt_associated; their memory is freed), keeping the statistics.
+void drop_series(eval::EvalResult* e);
 
 // Runs the whole source; on_frame (if set) sees each frame as it is done.
 VoRunResult run_vo(FrameSource& src, const VoRunOptions& o, const std::function<void(const VoFrame&)>& on_frame = {});
