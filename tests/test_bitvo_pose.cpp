@@ -996,6 +996,9 @@ TEST_CASE("bundle adjustment: bad input gives a status and changes nothing", "[b
   perturb_scene(s, rng);
   const BAScene before = s;
   bitvo::BAOptions o;
+  // Bad input, not the time budget, is tested here: the default 20 ms would
+  // stop a sanitizer build on a loaded machine before its first iteration.
+  o.max_time_s = 30;
   auto unchanged = [&]() {
     for (size_t k = 0; k < s.kfs.size(); ++k)
       if (s.kfs[k].T_v_c.p != before.kfs[k].T_v_c.p || s.kfs[k].T_v_c.q.coeffs() != before.kfs[k].T_v_c.q.coeffs()) return false;
