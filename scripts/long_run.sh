@@ -13,12 +13,13 @@
 #   OPTION...   more `bitvio run` options (e.g. --fps 100)
 # Environment:
 #   TRAJECTORY  simulator trajectory (default curve: a 1.5 m arc with a
-#               slow height change; it loops for ever, stays in its room and
-#               BIT-VO tracks it with one map; the 0.4 m circle turns too
-#               fast to keep BIT-VO's scale)
+#               slow height change; it loops for ever and stays in its
+#               room; BIT-VO tracks it with one map for about 130 s, until
+#               its shrinking scale loses it for good, and on the 0.4 m
+#               circle for about 40 s)
 #   SAMPLE_S    wall seconds between samples (default 5)
 #   REF_S       sequence second of the reference sample (default 60)
-#   MARGIN_MB   fixed allowance [MB] (default 8)
+#   MARGIN_MB   fixed allowance [MiB] (default 8)
 #   PER_FRAME_B allowance per frame between the two samples [bytes] (default 320)
 #
 # The check: RSS at the last sample taken while frames were streaming must
@@ -31,6 +32,7 @@
 # by a kilobyte per frame, or a buffer of frames, fails by far.
 # The peak of the whole process (the final evaluation and the TUM files
 # included) is /usr/bin/time's maximum resident set size, reported beside.
+# Memory in MiB (2^20 bytes; /proc and /usr/bin/time give KiB).
 # Exit status: 0 flat, 1 not flat, 2 usage or the run failed.
 set -euo pipefail
 
@@ -123,7 +125,7 @@ awk -F'\t' -v dur="$DURATION" -v ref="$REF_S" -v margin="$MARGIN_MB" -v pfb="$PE
     for (i = 1; i <= n; ++i) if (g[i] == 1 && f[i] < fmax) iend = i
     mb = 1024.0
     printf "%s\n", cmd
-    printf "%9s %9s %9s %9s %9s\n", "seq_s", "wall_s", "frames", "RSS_MB", "peak_MB"
+    printf "%9s %9s %9s %9s %9s\n", "seq_s", "wall_s", "frames", "RSS_MiB", "peak_MiB"
     step = dur / 10; next_t = 0; mx = 0
     for (i = 1; i <= n; ++i) {
       mx = (rss[i] > mx ? rss[i] : mx); mx = (hwm[i] > mx ? hwm[i] : mx); pk[i] = mx
@@ -138,12 +140,12 @@ awk -F'\t' -v dur="$DURATION" -v ref="$REF_S" -v margin="$MARGIN_MB" -v pfb="$PE
     }
     df = f[iend] - f[iref]; drss = rss[iend] - rss[iref]
     allow = margin * mb + pfb * df / 1024.0
-    printf "at %.1f s: RSS %.1f MB, peak so far %.1f MB\n", t[iref], rss[iref] / mb, pk[iref] / mb
-    printf "at %.1f s: RSS %.1f MB, peak so far %.1f MB\n", t[iend], rss[iend] / mb, pk[iend] / mb
+    printf "at %.1f s: RSS %.1f MiB, peak so far %.1f MiB\n", t[iref], rss[iref] / mb, pk[iref] / mb
+    printf "at %.1f s: RSS %.1f MiB, peak so far %.1f MiB\n", t[iend], rss[iend] / mb, pk[iend] / mb
     if (mx > peak) peak = mx  # the kernel updates the high-water mark lazily: the larger figure
-    printf "process peak (final evaluation and files included): %.1f MB; wall time %s\n", peak / mb, wall
+    printf "process peak (final evaluation and files included): %.1f MiB; wall time %s\n", peak / mb, wall
     per = (df > 0 ? drss * 1024.0 / df : 0)
-    printf("growth %.2f MB over %d frames (%.0f bytes per frame); allowed %.2f MB (%g MB + %g B per frame)\n", drss / mb, df, per, allow / mb, margin, pfb)
+    printf("growth %.2f MiB over %d frames (%.0f bytes per frame); allowed %.2f MiB (%g MiB + %g B per frame)\n", drss / mb, df, per, allow / mb, margin, pfb)
     if (drss > allow) { print "NOT FLAT"; exit 1 }
     print "flat"
   }' "$SAMPLES"

@@ -4,12 +4,12 @@
 # resident memory at 60 s must be within the allowance of that at 15 s.
 # At 50 FPS (3,001 frames: under two minutes of wall time on the two
 # loaded cores) so that it fits a test run; BIT-VO still tracks the curve
-# with one map. Allowed: 6 MB plus 320 bytes per frame (the 256 of the four
-# trajectories kept for the ATE, with slack), 6.7 MB over the 2,250 frames.
-# Measured: 3.8 MB, BIT-VO's warm-up (its map and bundle-adjustment window
-# reach their caps over the first ~90 keyframes, ~37 s at 50 FPS; flat
-# after). A leak of 1.3 KB per frame or more fails, a kept image (64 KB per
-# frame) by 140 MB.
+# with one map. Allowed: 6 MiB plus 320 bytes per frame (the 256 of the four
+# trajectories kept for the ATE, with slack), 6.7 MiB over the 2,250 frames.
+# Measured: 3.8 to 4.0 MiB in steps at about 9, 19 and 37 s and none after
+# (BIT-VO's warm-up, presumably the heap growing while its map and
+# bundle-adjustment problems reach their caps). A leak of about 1.2 KiB per
+# frame or more fails, a kept image (64 KiB per frame) by 140 MiB.
 #   test_long_run.sh BITVIO
 set -u
 [ $# -eq 1 ] || { echo "usage: $0 BITVIO" >&2; exit 2; }
