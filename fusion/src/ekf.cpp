@@ -51,6 +51,14 @@ bool spd(const Eigen::MatrixXd& A) {
   return es.eigenvalues().minCoeff() > 1e-14 * es.eigenvalues().maxCoeff();
 }
 
+// A pose measurement's own validity (finite, non-zero quaternion, SPD
+// covariance); Applied means "valid".
+UpdateStatus check_measurement(const Vector3d& p, const Quaterniond& q, const Matrix6d& R) {
+  if (!p.allFinite() || !finite_q(q) || q.norm() < 1e-6) return UpdateStatus::InvalidMeasurement;
+  if (!R.allFinite() || !spd(R)) return UpdateStatus::InvalidCovariance;
+  return UpdateStatus::Applied;
+}
+
 double ns_to_s(int64_t ns) { return 1e-9 * static_cast<double>(ns); }
 
 // The world vertical in v: the direction of dtheta_wv that a global yaw moves.
@@ -542,22 +550,26 @@ UpdateStatus Ekf::update_relative(const Vector3d& p_rel, const Quaterniond& q_re
   // The checks in their original order (callers count the statuses).
   if (!initialized_) return done(UpdateStatus::NotInitialized);
   if (!clone_.active) return done(UpdateStatus::NoClone);
-  if (!p_rel.allFinite() || !finite_q(q_rel) || q_rel.norm() < 1e-6) return done(UpdateStatus::InvalidMeasurement);
-  if (!R.allFinite() || !spd(R)) return done(UpdateStatus::InvalidCovariance);
+  if (const UpdateStatus bad = check_measurement(p_rel, q_rel, R); bad != UpdateStatus::Applied) return done(bad);
   if (has_imu_ && x_.t_ns > last_imu_ns_) return done(UpdateStatus::TooNew);
-  return update_relative(x_.t_ns, p_rel, q_rel, R, reclone);
+  return relative_event(x_.t_ns, p_rel, q_rel, R, reclone);
 }
 
 UpdateStatus Ekf::update_relative(int64_t t_ns, const Vector3d& p_rel, const Quaterniond& q_rel, const Matrix6d& R,
                                   bool reclone) {
   info_ = UpdateInfo{};
+  if (!initialized_) return info_.status = UpdateStatus::NotInitialized;
+  if (const UpdateStatus bad = check_measurement(p_rel, q_rel, R); bad != UpdateStatus::Applied)
+    return info_.status = bad;
+  return relative_event(t_ns, p_rel, q_rel, R, reclone);
+}
+
+UpdateStatus Ekf::relative_event(int64_t t_ns, const Vector3d& p_rel, const Quaterniond& q_rel, const Matrix6d& R,
+                                 bool reclone) {
   auto done = [this](UpdateStatus s) {
     info_.status = s;
     return s;
   };
-  if (!initialized_) return done(UpdateStatus::NotInitialized);
-  if (!p_rel.allFinite() || !finite_q(q_rel) || q_rel.norm() < 1e-6) return done(UpdateStatus::InvalidMeasurement);
-  if (!R.allFinite() || !spd(R)) return done(UpdateStatus::InvalidCovariance);
   // Older than its clone (or a later relative event): it would be applied against the wrong clone.
   if (has_relative_ && t_ns < last_relative_ns_) return done(UpdateStatus::TooOld);
   if (history_.front().x.t_ns > t_ns) return done(UpdateStatus::TooOld);
@@ -669,8 +681,7 @@ UpdateStatus Ekf::update_pose(int64_t t_ns, const Vector3d& p_v_c, const Quatern
     return s;
   };
   if (!initialized_) return done(UpdateStatus::NotInitialized);
-  if (!p_v_c.allFinite() || !finite_q(q_v_c) || q_v_c.norm() < 1e-6) return done(UpdateStatus::InvalidMeasurement);
-  if (!R.allFinite() || !spd(R)) return done(UpdateStatus::InvalidCovariance);
+  if (const UpdateStatus bad = check_measurement(p_v_c, q_v_c, R); bad != UpdateStatus::Applied) return done(bad);
   const Event m{EventKind::Absolute, t_ns, p_v_c, q_v_c.normalized(), 0.5 * (R + R.transpose()), false};
   info_.gate_bypassed = opt_.max_consecutive_outliers > 0 && consecutive_outliers_ >= opt_.max_consecutive_outliers;
   const UpdateStatus st = fuse(m, &info_);

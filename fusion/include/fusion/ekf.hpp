@@ -313,6 +313,7 @@ class Ekf {
   // The time handling of every event (fresh outcome in info, whose
   // gate_bypassed says whether to gate).
   UpdateStatus fuse(const Event& m, UpdateInfo* info);
+  // update_relative after its input checks: the time, clone and gate rules.
   UpdateStatus relative_event(int64_t t_ns, const Eigen::Vector3d& p_rel, const Eigen::Quaterniond& q_rel,
                               const Matrix6d& R, bool reclone);
   // Restores the last snapshot at or before t_ns and re-processes the later

@@ -87,14 +87,6 @@ void VoRunner::reserve(size_t frames) {
   r_.groundtruth.reserve(frames);
 }
 
-VoRunResult VoRunner::result() const {
-  VoRunResult r = r_;
-  r.median_host_us = host_us_.median();
-  r.median_frontend_us = fe_us_.median();
-  r.ate_sim3 = try_evaluate(r.groundtruth, r.estimate, eval::Alignment::Sim3);
-  return r;
-}
-
 VoRunResult VoRunner::take_result() {
   VoRunResult r = std::move(r_);
   r_ = VoRunResult{};

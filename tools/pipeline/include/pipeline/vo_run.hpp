@@ -69,11 +69,9 @@ class VoRunner {
   // Room for this many frames in the trajectories (no reallocation, no
   // copy; untouched pages stay out of the resident set).
   void reserve(size_t frames);
-  // Totals, medians and the Sim(3) ATE of everything processed so far
-  // (wall_s is left to the caller).
-  VoRunResult result() const;
-  // result() that moves the trajectories out instead of copying them: the
-  // runner's own are left empty (call it once, at the end).
+  // Totals, medians and the Sim(3) ATE of everything processed (wall_s is
+  // left to the caller). The trajectories are moved out, not copied: call
+  // it once, at the end.
   VoRunResult take_result();
 
  private:
