@@ -161,3 +161,38 @@ TEST_CASE("executor: a value overwritten only under a partial FLAG is still stor
   const auto news = dev.analog(NEWS);
   for (size_t i = 0; i < news.size(); ++i) REQUIRE(news[i] == (c[i] > 0 ? -d[i] : -a[i]));
 }
+
+TEST_CASE("executor: a fused pair adds its sources in program order", "[executor]") {
+  // bus(E, NEWS); bus(NEWS, C, D, E): the second reads E as its third
+  // source. In order that is (C + D) + E; a fused pass that added E first,
+  // E + (C + D), rounds differently (found by fuzz_kernel_text).
+  using namespace fpsp::regs;
+  const fpsp::Program p = fpsp::record("third_source", [](fpsp::Kernel& k) {
+    k.bus(E, NEWS);
+    k.bus(NEWS, C, D, E);
+    k.bus(F, NEWS);
+  });
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> u(-40, 40);  // sums stay inside the analog range
+  fpsp::DeviceOptions o;
+  o.rows = 64;
+  o.cols = 64;
+  fpsp::Device dev(o);
+  for (Reg r : {C, D, NEWS}) {
+    std::vector<float> v(64 * 64);
+    for (auto& x : v) x = u(rng);
+    dev.set_analog(r, v);
+  }
+  const auto c = dev.analog(C), d = dev.analog(D), n0 = dev.analog(NEWS);
+  dev.run(p);
+  const auto f = dev.analog(F);
+  int order_matters = 0;
+  for (size_t i = 0; i < f.size(); ++i) {
+    const float e = -n0[i];
+    REQUIRE(f[i] == (c[i] + d[i]) + e);
+    order_matters += ((c[i] + e) + d[i]) != (c[i] + d[i]) + e;
+  }
+  // The inputs are such that the association changes some sums (else this
+  // test could not tell the orders apart).
+  REQUIRE(order_matters > 0);
+}

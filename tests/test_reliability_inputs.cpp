@@ -181,6 +181,17 @@ TEST_CASE("reliability: past findings give a clear error or the right result", "
     CHECK(q.w() == 0);
   }
 
+  SECTION("TUM: components near DBL_MAX normalise (Eigen's stableNormalize zeroed them)") {
+    std::ifstream in(reg / "trajectory" / "tum_quaternion_1.5e308.txt");
+    const eval::ReadResult r = eval::read_trajectory(in, "t.txt");
+    REQUIRE(r.poses.size() == 2);
+    const Eigen::Quaterniond& q = r.poses[0].q_w_b;
+    CHECK(q.x() == Approx(std::sqrt(0.5)));
+    CHECK(q.y() == Approx(std::sqrt(0.5)));
+    CHECK(q.z() == 0);
+    CHECK(q.w() == 0);
+  }
+
   SECTION("KITTI: matrices that are no rotation are refused (were NaN or a made-up rotation)") {
     std::ifstream huge(reg / "trajectory" / "kitti_huge_matrix.txt");
     CHECK_THAT(what_of([&] { eval::read_trajectory(huge, "k.txt"); }),

@@ -391,7 +391,11 @@ void Device::run_wavefront(const Icw* b, const Icw* e, const Icw* kernel_end) {
       for (int j = 0; j < nx.nsrc; ++j)
         if (nx.src[j].plane == p) {
           ++uses;
-          ok = ok && nx.src[j].off == 0;
+          // The fused pass adds P first; float addition is commutative but
+          // not associative, so that is the in-order sum only when P is
+          // one of the first two sources ((s0 + s1) + P + ... rounds
+          // differently from (P + s0) + s1 + ...).
+          ok = ok && nx.src[j].off == 0 && j <= 1;
         }
       // The first may read Q only where the pass has not yet stored it.
       bool reads_q = false;

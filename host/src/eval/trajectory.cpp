@@ -183,8 +183,12 @@ ReadResult read_trajectory(std::istream& in, const std::string& path, const Read
       reject("the quaternion is zero");
       continue;
     }
-    // Scaled first, so huge components (finite, but whose squares overflow) still normalise.
-    p.q_w_b.coeffs().stableNormalize();
+    // Divided by the largest component first, so huge components (finite,
+    // but whose squares overflow) still normalise. Not Eigen's
+    // stableNormalize: it divides by sqrt(z) * max, which overflows to
+    // infinity near DBL_MAX and zeroes the quaternion.
+    p.q_w_b.coeffs() /= p.q_w_b.coeffs().cwiseAbs().maxCoeff();
+    p.q_w_b.normalize();
     if (!r.poses.empty() && p.t_ns < r.poses.back().t_ns) {
       reject("timestamp goes back in time");
       continue;
