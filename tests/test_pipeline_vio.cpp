@@ -8,6 +8,7 @@
 
 #include <Eigen/Eigenvalues>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -220,4 +221,71 @@ TEST_CASE("BIT-VIO: the same sequence gives bit-identical trajectories", "[pipel
     REQUIRE(a.bitvio[i].p_w_b == b.bitvio[i].p_w_b);
     REQUIRE(a.bitvio[i].q_w_b.coeffs() == b.bitvio[i].q_w_b.coeffs());
   }
+}
+
+TEST_CASE("BIT-VIO: VO poses that arrive late are fused at their own time", "[pipeline][vio][latency]") {
+  // vo_latency_s: each pose reaches the filter 250 ms (75 frames) after its
+  // frame, longer than the relative interval (0.2 s). The filter applies it
+  // at its stamp from its buffer. Fusion of the map begins at the first pose
+  // after the scale fit has arrived (the fit re-initialises the filter, so
+  // older poses have left its history), at most the latency later than on
+  // time; the poses still on their way at the end are fused after the last
+  // frame.
+  struct Attempt {
+    int64_t frame_ns, pose_ns;
+    fusion::UpdateStatus status;
+  };
+  auto run_with = [](double latency_s, std::vector<Attempt>* log, std::vector<int64_t>* vo_ns) {
+    sim::Sequence seq = make_sequence("D");
+    pipeline::SimSource src(seq, "D");
+    pipeline::VioRunOptions o;
+    o.vo_latency_s = latency_s;
+    return pipeline::run_vio(src, o, [&](const pipeline::VioFrame& f) {
+      if (f.vo.stats.pose_valid) vo_ns->push_back(f.vo.stats.t_ns);
+      if (f.update) log->push_back({f.vo.stats.t_ns, f.update_pose_t_ns, *f.update});
+    });
+  };
+  std::vector<Attempt> on_time, late;
+  std::vector<int64_t> vo0, vo1;
+  const pipeline::VioRunResult a = run_with(0.0, &on_time, &vo0);
+  const pipeline::VioRunResult b = run_with(0.25, &late, &vo1);
+  const int64_t latency_ns = 250'000'000, frame_ns = 3'333'334;
+  REQUIRE(vo1 == vo0);  // BIT-VO itself is not affected
+  REQUIRE(a.updates >= 10);
+  for (const Attempt& x : on_time) CHECK(x.pose_ns == x.frame_ns);
+  // Each late attempt: a pose of BIT-VO's, fused at the first frame at or
+  // after its arrival, in stamp order, at least a relative interval apart.
+  REQUIRE(late.size() >= on_time.size() - 3);
+  for (size_t i = 0; i < late.size(); ++i) {
+    INFO("late attempt " << i);
+    CHECK(std::binary_search(vo1.begin(), vo1.end(), late[i].pose_ns));
+    CHECK(late[i].frame_ns >= late[i].pose_ns + latency_ns);
+    CHECK(late[i].frame_ns < late[i].pose_ns + latency_ns + frame_ns);
+    if (i > 0) CHECK(late[i].pose_ns - late[i - 1].pose_ns >= 200'000'000 - 1'000'000);
+  }
+  // Fused after the last frame: updates counts them, no frame shows them.
+  size_t applied_in_frames = 0;
+  for (const Attempt& x : late) applied_in_frames += x.status == fusion::UpdateStatus::Applied;
+  CHECK(b.updates > applied_in_frames);
+  CHECK(b.fusion_start_s >= a.fusion_start_s);
+  CHECK(b.fusion_start_s <= a.fusion_start_s + 0.25 + 0.2 + 0.004);
+  REQUIRE(all_finite(b.bitvio));
+  CHECK(b.warnings.filter_failures == 0);
+  REQUIRE(a.bitvio_se3);
+  REQUIRE(b.bitvio_se3);
+  INFO("BIT-VIO SE(3) on time " << a.bitvio_se3->ate_trans_m.rmse << " m, 250 ms late " << b.bitvio_se3->ate_trans_m.rmse);
+  CHECK(b.bitvio_se3->ate_trans_m.rmse < 1.5 * a.bitvio_se3->ate_trans_m.rmse + 0.005);
+}
+
+TEST_CASE("BIT-VIO: a VO latency the filter cannot honour is refused by name", "[pipeline][vio][latency]") {
+  pipeline::VioRunOptions o;
+  o.vo_latency_s = -0.01;
+  CHECK_THROWS_WITH(o.validate(), Catch::Contains("vo_latency_s"));
+  o.vo_latency_s = o.ekf.buffer_s;  // the pose's time has left the history when it arrives
+  CHECK_THROWS_WITH(o.validate(), Catch::Contains("vo_latency_s") && Catch::Contains("buffer_s"));
+  o.vo_latency_s = 0.05;
+  o.mode = pipeline::VioMode::Absolute;
+  CHECK_THROWS_WITH(o.validate(), Catch::Contains("vo_latency_s") && Catch::Contains("relative"));
+  o.mode = pipeline::VioMode::Relative;
+  CHECK_NOTHROW(o.validate());
 }

@@ -85,6 +85,8 @@ expect_eq "real-imu init" "$(jget "$T/ri/report.json" sequences.0.bitvio.init)" 
 expect_error "bad mode" "relative" "absolute" -- "$BITVIO" run C --mode sideways
 expect_error "bad covariance scale" "vo_covariance_scale" -- "$BITVIO" run C --vo-cov-scale -1
 expect_error "bad interval" "relative_interval_s" -- "$BITVIO" run C --relative-interval 0
+expect_error "latency beyond the buffer" "vo_latency_s" "buffer_s" -- "$BITVIO" run C --vo-latency 0.6
+expect_error "latency in absolute mode" "vo_latency_s" "relative" -- "$BITVIO" run C --vo-latency 0.05 --mode absolute
 expect_error "missing folder" "no such EuRoC folder" -- "$BITVIO" run /nonexistent/seq
 expect_error "unknown trajectory" "unknown trajectory 'Q'" -- "$BITVIO" run Q
 mkdir -p "$T/noimu/mav0/cam0/data"

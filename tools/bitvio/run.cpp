@@ -301,7 +301,7 @@ std::ofstream open_frames_csv(const fs::path& dir) {
   make_dir(dir);
   std::ofstream f(dir / "frames.csv");
   if (!f) throw std::runtime_error((dir / "frames.csv").string() + ": cannot write");
-  f << "t_ns,vo_status,map_id,inliers,vio_valid,fusing,updated,update_status,nis,lambda,x,y,z,frontend_us,bitvo_us,filter_us,vo_fault\n";
+  f << "t_ns,vo_status,map_id,inliers,vio_valid,fusing,updated,update_status,update_pose_t_ns,nis,lambda,x,y,z,frontend_us,bitvo_us,filter_us,vo_fault\n";
   f << std::setprecision(9);
   return f;
 }
@@ -312,7 +312,7 @@ void write_frame_row(std::ofstream& f, const pipeline::VioFrame& v) {
   const Eigen::Vector3d& p = v.T_w_c.p_w_b;
   f << s.t_ns << ',' << bitvo::to_string(s.status) << ',' << s.map_id << ',' << s.inliers << ',' << (v.valid ? 1 : 0) << ','
     << (v.fusing ? 1 : 0) << ',' << (v.updated ? 1 : 0) << ',' << (v.update ? fusion::to_string(*v.update) : "")
-    << ',' << v.nis << ',' << v.lambda << ',' << p.x() << ',' << p.y() << ',' << p.z() << ',' << v.vo.frontend_us << ',' << s.time_us << ','
+    << ',' << (v.update ? std::to_string(v.update_pose_t_ns) : "") << ',' << v.nis << ',' << v.lambda << ',' << p.x() << ',' << p.y() << ',' << p.z() << ',' << v.vo.frontend_us << ',' << s.time_us << ','
     << v.filter_us << ',' << (v.vo_fault == pipeline::VoFault::None ? "" : pipeline::to_string(v.vo_fault)) << '\n';
 }
 
@@ -454,6 +454,9 @@ void add_run_options(CLI::App* c, RunArgs& a) {
       ->type_name("DIR");
   c->add_option("--mode", a.mode, "fusion of BIT-VO's poses: relative | absolute (default relative)");
   c->add_option("--relative-interval", a.relative_interval, "s between the two poses of a relative measurement (default " + std::to_string(a.relative_interval) + ")");
+  c->add_option("--vo-latency", a.vo_latency,
+                "s from a frame until its BIT-VO pose reaches the filter, which applies it at the frame's time "
+                "from its buffer (relative mode, below 0.5; default 0)");
   c->add_option("--vo-cov-scale", a.vo_covariance_scale,
                 "variance factor on BIT-VO's pose covariance before fusion (default " + std::to_string(a.vo_covariance_scale) + ")");
   c->add_option("--scale-rw", a.scale_random_walk,
@@ -500,6 +503,7 @@ int cmd_run(const RunArgs& a) {
   pipeline::VioRunOptions o;
   o.mode = pipeline::parse_vio_mode(a.mode);
   o.relative_interval_s = a.relative_interval;
+  o.vo_latency_s = a.vo_latency;
   o.vo.noise = a.noise;
   o.vo_covariance_scale = a.vo_covariance_scale;
   o.ekf.scale_random_walk = a.scale_random_walk;
@@ -549,6 +553,7 @@ int cmd_run(const RunArgs& a) {
   report.set("mode", a.mode);
   report.set("noise", a.noise);
   report.set("relative_interval_s", o.relative_interval_s);
+  report.set("vo_latency_s", o.vo_latency_s);
   report.set("fault_options", fault_options_json(source_faults, o.vo_faults));
   report.set("sequences", std::move(seqs));
   const std::string text = report.dump();  // checks every number is finite

@@ -41,6 +41,7 @@ struct RunArgs {
   std::string out;                    // empty: print only
   std::string mode = "relative", noise = "off";
   double relative_interval = pipeline_defaults().relative_interval_s;       // s
+  double vo_latency = pipeline_defaults().vo_latency_s;                     // s
   double vo_covariance_scale = pipeline_defaults().vo_covariance_scale;     // variance factor
   double scale_random_walk = pipeline_defaults().ekf.scale_random_walk;     // 1/sqrt(s), relative
   double scale_window = pipeline_defaults().scale_window_s;                 // s

@@ -90,6 +90,16 @@ void VioRunOptions::validate() const {
   pos(gyro_bias_sigma, "gyro_bias_sigma");
   pos(acc_bias_sigma, "acc_bias_sigma");
   pos(extrinsic_rotation_sigma, "extrinsic_rotation_sigma");
+  nonneg(vo_latency_s, "vo_latency_s");
+  if (vo_latency_s > 0) {
+    if (mode != VioMode::Relative)
+      throw std::invalid_argument("VioRunOptions: vo_latency_s > 0 needs the relative mode (absolute anchors at arrival)");
+    if (!(vo_latency_s < ekf.buffer_s))
+      throw std::invalid_argument("VioRunOptions: vo_latency_s must be below ekf.buffer_s (" +
+                                  std::to_string(ekf.buffer_s) + " s): the filter's history must still hold the pose");
+    if (!(vo_latency_s < scale_window_s))
+      throw std::invalid_argument("VioRunOptions: vo_latency_s must be below scale_window_s");
+  }
 }
 
 namespace {
@@ -195,6 +205,15 @@ struct ScalePair {
   eval::Pose T_w_c;
 };
 
+// A BIT-VO pose on its way to the filter (VioRunOptions::vo_latency_s), with
+// what its own frame knew: the IMU sample after it (alignment) and the
+// filter's camera pose then (scale fit; none if the filter had not started).
+struct PendingPose {
+  VoFrame vf;
+  std::optional<fusion::ImuSample> imu_next;
+  std::optional<eval::Pose> T_w_c;
+};
+
 class Vio {
  public:
   Vio(const VioRunOptions& o, const ImuInfo& imu) : o_(o), screen_(o.imu_check, o.ekf.max_imu_gap_s, &w_) {
@@ -209,6 +228,7 @@ class Vio {
     o_.validate();
     ekf_ = fusion::Ekf(o_.ekf);
     imu_only_ = ekf_;
+    latency_ns_ = static_cast<int64_t>(std::llround(o_.vo_latency_s * 1e9));
   }
 
   VioFrame step(const SourceFrame& sf, const VoFrame& vf) {
@@ -226,7 +246,18 @@ class Vio {
 
     VioFrame out;
     out.vo = vf;
-    if (vf.stats.pose_valid && !late) fuse(vf, sf, &out);
+    if (vf.stats.pose_valid && !late) {
+      std::optional<fusion::ImuSample> next;
+      if (sf.imu_next && screen_.plausible(*sf.imu_next)) next = *sf.imu_next;
+      pending_.push_back(PendingPose{vf, next, running_ ? std::optional(camera(ekf_.state(), sf.t_ns)) : std::nullopt});
+    }
+    // Those that have arrived by this frame, in order (all of them at once
+    // without latency: this frame's own pose).
+    if (!late)
+      while (!pending_.empty() && pending_.front().vf.stats.t_ns + latency_ns_ <= sf.t_ns) {
+        fuse(pending_.front(), sf, &out);
+        pending_.pop_front();
+      }
     if (running_ && !late) {
       out.valid = true;
       out.fusing = fusing_;
@@ -236,6 +267,17 @@ class Vio {
     }
     out.filter_us = std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count();
     return out;
+  }
+
+  // The poses still on their way when the sequence ends arrive after its
+  // last frame: fused at their own times (counted in updates() and the
+  // final state, in no frame's output).
+  void finish() {
+    if (pending_.empty()) return;
+    SourceFrame end;
+    end.t_ns = ekf_.state().t_ns;
+    VioFrame scratch;
+    for (; !pending_.empty(); pending_.pop_front()) fuse(pending_.front(), end, &scratch);
   }
 
   VioInit init() const { return init_; }
@@ -356,8 +398,9 @@ class Vio {
     propagate(m);
   }
 
-  void fuse(const VoFrame& vf, const SourceFrame& sf, VioFrame* out) {
-    const bitvo::FrameStats& st = vf.stats;
+  // A pose arriving at frame `now` (its own frame without latency).
+  void fuse(const PendingPose& pd, const SourceFrame& now, VioFrame* out) {
+    const bitvo::FrameStats& st = pd.vf.stats;
     const std::optional<Matrix6d> S = repair_pose_covariance(st.covariance, o_.vo_covariance_scale, &w_);
     if (!S) return;
     const VoPose cur{st.t_ns, st.T_v_c.p, st.T_v_c.q, *S};
@@ -365,12 +408,13 @@ class Vio {
       if (fusing_) ++w_.map_changes;
       map_id_ = st.map_id;
       fusing_ = false;
+      clone_wanted_ = false;
       ekf_.drop_clone();
       scale_.clear();
       align_.clear();
     }
     if (!running_) {
-      if (init_tried_still_) try_align(cur, sf, false);
+      if (init_tried_still_) try_align(cur, pd.imu_next, now, false);
       return;
     }
     // Decided at the first pose of the map's scale window.
@@ -379,40 +423,49 @@ class Vio {
     if (!fusing_ && realign_) {
       // The filter has dead-reckoned too long for its velocity to anchor a
       // scale fit (accelerometer bias): align afresh from the VO and the IMU.
-      try_align(cur, sf, true);
+      try_align(cur, pd.imu_next, now, true);
       return;
     }
     if (!fusing_) {
-      scale_.push_back(ScalePair{cur, camera(ekf_.state(), cur.t_ns)});
+      if (!pd.T_w_c) return;  // the filter started after its frame: no pair
+      scale_.push_back(ScalePair{cur, *pd.T_w_c});
       if (fit_scale()) begin_fusion(cur);
       return;
     }
     if (o_.mode == VioMode::Relative) {
+      if (clone_wanted_) {
+        if (ekf_.clone_pose(cur.t_ns)) {
+          clone_wanted_ = false;
+          ref_ = cur;
+        }
+        return;
+      }
       if (seconds(cur.t_ns - ref_.t_ns) < o_.relative_interval_s - 1e-6) return;
       Vector3d p_z;
       Quaterniond q_z;
       Matrix6d S_z;
       fusion::relative_pose(ref_.p, ref_.q, ref_.S, cur.p, cur.q, cur.S, &p_z, &q_z, &S_z);
-      out->update = ekf_.update_relative(p_z, q_z, S_z, true);
+      out->update = ekf_.update_relative(cur.t_ns, p_z, q_z, S_z, true);
       ref_ = cur;
-      if (*out->update != fusion::UpdateStatus::Applied && !ekf_.clone_pose()) ++w_.filter_failures;
+      if (*out->update != fusion::UpdateStatus::Applied && !ekf_.clone_pose(cur.t_ns)) ++w_.filter_failures;
     } else {
       if (seconds(cur.t_ns - ref_.t_ns) < o_.absolute_interval_s - 1e-6) return;
       out->update = ekf_.update_pose(cur.t_ns, cur.p, cur.q, cur.S);
       ref_ = cur;
     }
-    count(out);
+    count(cur.t_ns, out);
   }
 
-  void count(VioFrame* out) {
+  void count(int64_t pose_t_ns, VioFrame* out) {
     out->nis = ekf_.last_update().mahalanobis_sq;
+    out->update_pose_t_ns = pose_t_ns;
     switch (*out->update) {
       case fusion::UpdateStatus::Applied:
         out->updated = true;
         ++updates_;
-        last_constrained_ns_ = out->vo.stats.t_ns;
+        last_constrained_ns_ = pose_t_ns;
         nis_sum_ += out->nis;
-        if (fusion_start_s_ < 0) fusion_start_s_ = seconds(out->vo.stats.t_ns - *t_first_);
+        if (fusion_start_s_ < 0) fusion_start_s_ = seconds(pose_t_ns - *t_first_);
         if (ekf_.last_update().gate_bypassed) ++w_.vo_gate_bypassed;
         break;
       case fusion::UpdateStatus::Outlier: ++w_.vo_outliers; break;
@@ -490,18 +543,27 @@ class Vio {
     fusing_ = true;
     ref_ = cur;
     scale_.clear();
-    if (o_.mode == VioMode::Relative && !ekf_.clone_pose()) ++w_.filter_failures;
+    clone_wanted_ = false;
+    if (o_.mode != VioMode::Relative || ekf_.clone_pose(cur.t_ns)) return;
+    // A late pose older than the filter's history: the scale fit has just
+    // re-initialised the filter at the pose's arrival, which clears it. The
+    // clone waits for the first pose at or after that.
+    if (latency_ns_ > 0 && cur.t_ns < ekf_.state().t_ns) clone_wanted_ = true;
+    else ++w_.filter_failures;
   }
 
   // Visual-inertial alignment over the first VO poses of a map: the moving
   // start, or (restart) a filter that dead-reckoned too long, which is
   // re-initialised from it (the IMU-only twin keeps running as it was).
-  void try_align(const VoPose& cur, const SourceFrame& sf, bool restart) {
+  // cur arrives at frame `now` with imu_next, the sample after its own frame.
+  void try_align(const VoPose& cur, const std::optional<fusion::ImuSample>& imu_next, const SourceFrame& now,
+                 bool restart) {
     align_.push_back(fusion::VisualPose{cur.t_ns, cur.p, cur.q});
     if (seconds(align_.back().t_ns - align_.front().t_ns) < o_.align.min_duration_s) return;
-    // The samples so far and the next one (peeked), which brackets this frame.
+    // The samples so far and the next one (peeked), which brackets its frame;
+    // with latency the samples so far already run past it.
     std::vector<fusion::ImuSample> imu(recent_.begin(), recent_.end());
-    if (sf.imu_next && screen_.plausible(*sf.imu_next)) imu.push_back(*sf.imu_next);
+    if (imu_next && (imu.empty() || imu_next->t_ns > imu.back().t_ns)) imu.push_back(*imu_next);
     const fusion::ViAlignment a = fusion::align_visual_inertial(align_, imu, o_.align);
     align_status_ = a.status;
     if (a.status != fusion::ViAlignStatus::Ok) {
@@ -528,10 +590,10 @@ class Vio {
       start(a.state, P, VioInit::Aligned);
       if (!running_) return;
     }
-    // Re-propagate from the alignment's last keyframe to this frame.
+    // Re-propagate from the alignment's last keyframe to the arrival frame.
     for (const fusion::ImuSample& s : recent_)
       if (s.t_ns >= a.state.t_ns) propagate(s);
-    to_frame_time(sf);
+    to_frame_time(now);
     if (o_.mode == VioMode::Absolute) {
       fusion::NominalState x = ekf_.state();
       Matrix25d Pn = ekf_.covariance();
@@ -564,6 +626,9 @@ class Vio {
   int64_t last_constrained_ns_ = 0;  // the filter's start or its last fused pose
   size_t realignments_ = 0;
   bool realign_ = false;  // this map is aligned afresh, not scale-fitted
+  std::deque<PendingPose> pending_;  // BIT-VO's poses on their way (vo_latency_s)
+  int64_t latency_ns_ = 0;
+  bool clone_wanted_ = false;  // fusing, but the first clone waits (begin_fusion)
 };
 
 // VioRunOptions::vo_faults on the link from BIT-VO to the filter.
@@ -678,6 +743,7 @@ VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::functi
     }
     if (on_frame) on_frame(f);
   }
+  vio.finish();
   r.vo = vo.take_result();
   r.init = vio.init();
   r.filter_start_s = vio.filter_start_s();

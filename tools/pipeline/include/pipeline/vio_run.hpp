@@ -85,6 +85,15 @@ struct VioRunOptions {
   // error of 0.1, 0.2, 0.3 and 0.5 s (docs/results.md).
   double relative_interval_s = 0.2;
   double absolute_interval_s = 0.0;    // s, >= 0: Absolute mode, least time between pose updates (0: every frame)
+  // s, >= 0: BIT-VO's processing delay. A pose of the frame at t reaches the
+  // filter at the first frame at or after t + vo_latency_s, when the IMU has
+  // carried the filter past t; the filter applies it at t from its buffer
+  // (Ekf::update_relative(t_ns, ...)) and re-propagates. Relative mode only
+  // (Absolute mode anchors the vision frame at the arrival); below
+  // ekf.buffer_s (the history must still hold t) and scale_window_s (a
+  // map's first clone must follow the drop of the last one). The poses still
+  // on their way when the sequence ends are fused after its last frame.
+  double vo_latency_s = 0.0;
   // BIT-VO's covariance is its pixel-noise model (pose_optimizer.hpp); the
   // variance factor applied before fusion (measured on the suite: docs/results.md).
   double vo_covariance_scale = 3.0;    // > 0 (relative poses' NEES against the truth is about 3x their dof at 1)
@@ -149,6 +158,7 @@ struct VioFrame {
   eval::Pose T_w_c_imu_only;       // the IMU-only twin's
   bool updated = false;            // a pose was fused at this frame
   std::optional<fusion::UpdateStatus> update;  // of the attempt at this frame, if any
+  int64_t update_pose_t_ns = 0;    // the stamp of the pose that attempt fused (earlier with vo_latency_s)
   double nis = 0;                  // normalised innovation squared r^T S^-1 r of the attempt (6 dof)
   double lambda = 0;               // vision units per metre
   double filter_us = 0;            // host time of the filter on this frame (IMU steps and update)
