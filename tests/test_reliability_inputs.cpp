@@ -170,26 +170,20 @@ TEST_CASE("reliability: past findings give a clear error or the right result", "
     CHECK(eval::read_trajectory(ok, "t.txt").poses[0].t_ns == 9000000000LL * 1000000000LL);
   }
 
-  SECTION("TUM: a quaternion whose squared norm overflows normalises (was zeroed)") {
-    std::ifstream in(reg / "trajectory" / "tum_huge_quaternion.txt");
-    const eval::ReadResult r = eval::read_trajectory(in, "t.txt");
-    REQUIRE(r.poses.size() == 2);
-    const Eigen::Quaterniond& q = r.poses[0].q_w_b;
-    CHECK(q.x() == Approx(std::sqrt(0.5)));
-    CHECK(q.y() == Approx(std::sqrt(0.5)));
-    CHECK(q.z() == 0);
-    CHECK(q.w() == 0);
-  }
-
-  SECTION("TUM: components near DBL_MAX normalise (Eigen's stableNormalize zeroed them)") {
-    std::ifstream in(reg / "trajectory" / "tum_quaternion_1.5e308.txt");
-    const eval::ReadResult r = eval::read_trajectory(in, "t.txt");
-    REQUIRE(r.poses.size() == 2);
-    const Eigen::Quaterniond& q = r.poses[0].q_w_b;
-    CHECK(q.x() == Approx(std::sqrt(0.5)));
-    CHECK(q.y() == Approx(std::sqrt(0.5)));
-    CHECK(q.z() == 0);
-    CHECK(q.w() == 0);
+  SECTION("TUM: huge quaternion components normalise") {
+    // 1e200: the squared norm overflows (was zeroed); 1.5e308: Eigen's
+    // stableNormalize overflows in sqrt(z) * max (zeroed again).
+    for (const char* f : {"tum_huge_quaternion.txt", "tum_quaternion_1.5e308.txt"}) {
+      INFO(f);
+      std::ifstream in(reg / "trajectory" / f);
+      const eval::ReadResult r = eval::read_trajectory(in, "t.txt");
+      REQUIRE(r.poses.size() == 2);
+      const Eigen::Quaterniond& q = r.poses[0].q_w_b;
+      CHECK(q.x() == Approx(std::sqrt(0.5)));
+      CHECK(q.y() == Approx(std::sqrt(0.5)));
+      CHECK(q.z() == 0);
+      CHECK(q.w() == 0);
+    }
   }
 
   SECTION("KITTI: matrices that are no rotation are refused (were NaN or a made-up rotation)") {
