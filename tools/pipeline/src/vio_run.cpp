@@ -209,7 +209,7 @@ struct ScalePair {
 // what its own frame knew: the IMU sample after it (alignment) and the
 // filter's camera pose then (scale fit; none if the filter had not started).
 struct PendingPose {
-  VoFrame vf;
+  bitvo::FrameStats stats;
   std::optional<fusion::ImuSample> imu_next;
   std::optional<eval::Pose> T_w_c;
 };
@@ -249,12 +249,12 @@ class Vio {
     if (vf.stats.pose_valid && !late) {
       std::optional<fusion::ImuSample> next;
       if (sf.imu_next && screen_.plausible(*sf.imu_next)) next = *sf.imu_next;
-      pending_.push_back(PendingPose{vf, next, running_ ? std::optional(camera(ekf_.state(), sf.t_ns)) : std::nullopt});
+      pending_.push_back(PendingPose{vf.stats, next, running_ ? std::optional(camera(ekf_.state(), sf.t_ns)) : std::nullopt});
     }
     // Those that have arrived by this frame, in order (all of them at once
     // without latency: this frame's own pose).
     if (!late)
-      while (!pending_.empty() && pending_.front().vf.stats.t_ns + latency_ns_ <= sf.t_ns) {
+      while (!pending_.empty() && pending_.front().stats.t_ns + latency_ns_ <= sf.t_ns) {
         fuse(pending_.front(), sf, &out);
         pending_.pop_front();
       }
@@ -400,7 +400,7 @@ class Vio {
 
   // A pose arriving at frame `now` (its own frame without latency).
   void fuse(const PendingPose& pd, const SourceFrame& now, VioFrame* out) {
-    const bitvo::FrameStats& st = pd.vf.stats;
+    const bitvo::FrameStats& st = pd.stats;
     const std::optional<Matrix6d> S = repair_pose_covariance(st.covariance, o_.vo_covariance_scale, &w_);
     if (!S) return;
     const VoPose cur{st.t_ns, st.T_v_c.p, st.T_v_c.q, *S};
