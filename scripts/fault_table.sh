@@ -26,18 +26,22 @@ SEQS="A B C D E F G H"
 # rounded up to 0.5 %; docs/reliability.md) | bitvio run options
 FAULTS=(
   "none|2.0|"
-  "drop 10 %|2.5|--drop-frames 0.1"
-  "bursts|3.0|--frame-burst 2:30:1"
+  "drop 10 %|3.5|--drop-frames 0.1"
+  "bursts|3.5|--frame-burst 2:30:1"
   "IMU gaps|2.0|--imu-gap 2:0.1:1"
   "IMU spikes|2.0|--imu-spikes 0.01"
-  "stamp jitter|7.0|--frame-jitter-us 300 --imu-jitter-us 200"
+  "stamp jitter|4.5|--frame-jitter-us 300 --imu-jitter-us 200"
   "reordering|3.0|--frame-reorder 0.02 --imu-reorder 0.02"
-  "VO blackout|3.0|--vo-blackout 3:1"
+  "VO blackout|2.5|--vo-blackout 3:1"
   "VO outliers|2.5|--vo-outliers 0.05"
+  "VO scale step|6.0|--vo-scale-step 3:0.4"
+  "VO scale step, refit|6.0|--vo-scale-step 3:0.4 --scale-refit 3"
   "images: block|3.0|--corrupt-images 0.05:block"
-  "images: noise|2.5|--corrupt-images 0.05:noise"
-  "images: black|3.0|--corrupt-images 0.05:black"
-  "all at once|3.0|--drop-frames 0.05 --frame-burst 2.5:30:1.5 --imu-gap 3:0.1 --imu-spikes 0.01 --frame-jitter-us 300 --imu-jitter-us 200 --frame-reorder 0.01 --imu-reorder 0.01 --vo-blackout 3.5:1 --vo-outliers 0.02 --corrupt-images 0.02:block"
+  "images: noise|7.5|--corrupt-images 0.05:noise"
+  "images: noise, refit|2.5|--corrupt-images 0.05:noise --scale-refit 3"
+  "images: black|7.5|--corrupt-images 0.05:black"
+  "images: black, refit|3.0|--corrupt-images 0.05:black --scale-refit 3"
+  "all at once|5.0|--drop-frames 0.05 --frame-burst 2.5:30:1.5 --imu-gap 3:0.1 --imu-spikes 0.01 --frame-jitter-us 300 --imu-jitter-us 200 --frame-reorder 0.01 --imu-reorder 0.01 --vo-blackout 3.5:1 --vo-outliers 0.02 --corrupt-images 0.02:block"
 )
 
 slug() { echo "$1" | tr -c 'A-Za-z0-9\n' '_'; }
@@ -103,8 +107,8 @@ echo "Injected and seen, summed over A..H (report.json: sequences.N.faults):"
 echo
 echo "| fault | injected | seen |"
 echo "|---|---|---|"
-INJ="frames_dropped frames_burst_lost frames_reordered frames_jittered images_corrupted imu_removed imu_spiked imu_jittered imu_reordered vo_blacked_out vo_outliers"
-SEEN="bitvo_lost bitvo_bad_frames bitvo_bad_timestamps frames_out_of_order imu_out_of_order imu_gaps imu_spikes vo_gated vo_gate_bypassed vo_rejected map_changes realignments filter_failures"
+INJ="frames_dropped frames_burst_lost frames_reordered frames_jittered images_corrupted imu_removed imu_spiked imu_jittered imu_reordered vo_blacked_out vo_outliers vo_scaled"
+SEEN="bitvo_lost bitvo_bad_frames bitvo_bad_timestamps frames_out_of_order imu_out_of_order imu_gaps imu_spikes vo_gated vo_gate_bypassed vo_rejected map_changes scale_refits realignments filter_failures"
 sum() {  # sum REPORT GROUP KEY
   local t=0 v
   for i in 0 1 2 3 4 5 6 7; do

@@ -15,6 +15,7 @@
 #include <cmath>
 #include <limits>
 #include <numbers>
+#include <optional>
 #include <set>
 
 #include "pipeline/faults.hpp"
@@ -372,6 +373,18 @@ TEST_CASE("Fault options: validate() names the field", "[pipeline][faults]") {
   pipeline::VioRunOptions r;
   r.vo_faults.outlier_share = 1.5;
   CHECK_THROWS_WITH(r.validate(), Catch::Contains("outlier_share"));
+  r = {};
+  r.vo_faults.scale_step_factor = 0;
+  CHECK_THROWS_WITH(r.validate(), Catch::Contains("scale_step_factor"));
+  r = {};
+  r.scale_refit_outliers = -1;
+  CHECK_THROWS_WITH(r.validate(), Catch::Contains("scale_refit_outliers"));
+  r = {};
+  r.scale_refit_ratio = 1.0;
+  CHECK_THROWS_WITH(r.validate(), Catch::Contains("scale_refit_ratio"));
+  r = {};
+  r.scale_refit_min_motion_m = 0;
+  CHECK_THROWS_WITH(r.validate(), Catch::Contains("scale_refit_min_motion_m"));
   CHECK(pipeline::parse_image_corruption("noise") == pipeline::ImageCorruption::SaltPepper);
   CHECK_THROWS_WITH(pipeline::parse_image_corruption("fog"), Catch::Contains("fog"));
   CHECK(pipeline::FaultWindow{1.0, 0.5, 2.0}.contains(3.2));
@@ -596,4 +609,53 @@ TEST_CASE("Pipeline faults: under each fault the run ends, finite, with the faul
     CHECK(x.r.updates >= 5);
     check_sound(x, 0.06);
   }
+}
+
+// Its own test case (ctest runs it beside the one above; the recording is
+// rendered again in this process).
+TEST_CASE("Pipeline faults: a scale collapse within BIT-VO's map is injected exactly and makes the filter refit lambda",
+          "[pipeline][faults][refit]") {
+  constexpr double kStep = 3.2, kFactor = 0.4;  // fusion starts at about 2.7 s
+  pipeline::VioRunOptions o;
+  o.scale_refit_outliers = 3;
+  o.vo_faults.scale_step_s = kStep;
+  o.vo_faults.scale_step_factor = kFactor;
+  const Run x = run(SourceFaultOptions{}, o);
+  const Run& c = clean();
+  REQUIRE(x.frames.size() == c.frames.size());
+  const int64_t t0 = recording().frames.front().t_ns;
+  std::optional<Eigen::Vector3d> origin;
+  size_t scaled = 0;
+  for (size_t k = 0; k < x.frames.size(); ++k) {
+    const bitvo::FrameStats &a = x.frames[k].vo.stats, &b = c.frames[k].vo.stats;
+    REQUIRE(a.pose_valid == b.pose_valid);
+    const double t = static_cast<double>(b.t_ns - t0) * 1e-9;
+    const bool in_step = b.pose_valid && t >= kStep && b.map_id == c.frames.back().vo.stats.map_id;
+    REQUIRE((x.frames[k].vo_fault == pipeline::VoFault::Scaled) == in_step);
+    if (!in_step) {
+      REQUIRE(a.T_v_c.p == b.T_v_c.p);
+      continue;
+    }
+    if (!origin) origin = b.T_v_c.p;  // the first pose of the step is its fixed point
+    ++scaled;
+    CHECK((a.T_v_c.p - (*origin + kFactor * (b.T_v_c.p - *origin))).norm() < 1e-12);
+    CHECK(a.T_v_c.q.angularDistance(b.T_v_c.q) == 0.0);
+    CHECK((a.covariance.topLeftCorner<3, 3>() - kFactor * kFactor * b.covariance.topLeftCorner<3, 3>()).norm() <=
+          1e-12 * b.covariance.norm());
+    CHECK(a.covariance.bottomRightCorner<3, 3>() == b.covariance.bottomRightCorner<3, 3>());
+  }
+  CHECK(scaled > 300);
+  CHECK(scaled == x.r.vo_faults.scaled);
+  // The poses after the step are 2.5 times too short for lambda: gated, and
+  // after scale_refit_outliers of them the filter pauses to fit lambda anew.
+  INFO("gated " << x.r.warnings.vo_outliers << " (clean " << c.r.warnings.vo_outliers << "), refits "
+                << x.r.warnings.scale_refits);
+  CHECK(x.r.warnings.vo_outliers >= c.r.warnings.vo_outliers + 3);
+  CHECK(x.r.warnings.scale_refits >= 1);
+  CHECK(c.r.warnings.scale_refits == 0);  // off by default
+  check_sound(x, 0.05);
+  o.scale_refit_outliers = 0;
+  const Run off = run(SourceFaultOptions{}, o);
+  CHECK(off.r.warnings.scale_refits == 0);
+  CHECK(off.r.warnings.vo_outliers > x.r.warnings.vo_outliers);
 }

@@ -12,6 +12,7 @@
 #include <cmath>
 #include <limits>
 
+#include "pipeline/faults.hpp"
 #include "pipeline/vio_run.hpp"
 #include "sim/suite.hpp"
 
@@ -288,4 +289,34 @@ TEST_CASE("BIT-VIO: a VO latency the filter cannot honour is refused by name", "
   CHECK_THROWS_WITH(o.validate(), Catch::Contains("vo_latency_s") && Catch::Contains("relative"));
   o.mode = pipeline::VioMode::Relative;
   CHECK_NOTHROW(o.validate());
+}
+
+TEST_CASE("BIT-VIO: when BIT-VO's scale collapses in a turn (suite E, 5 % black frames), lambda is refitted",
+          "[pipeline][vio][refit]") {
+  // The black frames make BIT-VO lose most of its scale in E's turn (its
+  // Sim(3) ATE 20 cm instead of 4): the filter gates those poses, and without
+  // a refit the first one that passes its gate drags it away (docs/reliability.md).
+  auto run_e = [](int refit_outliers) {
+    sim::Sequence seq = make_sequence("E");
+    pipeline::SimSource sim_src(seq, "E");
+    pipeline::SourceFaultOptions so;
+    so.corrupt_share = 0.05;
+    so.corrupt_kind = pipeline::ImageCorruption::Black;
+    pipeline::FaultySource src(sim_src, so);
+    pipeline::VioRunOptions o;
+    o.scale_refit_outliers = refit_outliers;
+    return pipeline::run_vio(src, o);
+  };
+  const pipeline::VioRunResult on = run_e(3), off = run_e(0);
+  REQUIRE(on.bitvio_se3.has_value());
+  REQUIRE(off.bitvio_se3.has_value());
+  const double L = on.vo.path_length_m;
+  INFO("SE(3) ATE with refit " << on.bitvio_se3->ate_trans_m.rmse << " m, without " << off.bitvio_se3->ate_trans_m.rmse
+                                << " m, path " << L << " m; refits " << on.warnings.scale_refits << ", gated "
+                                << on.warnings.vo_outliers << " / " << off.warnings.vo_outliers);
+  CHECK(on.warnings.scale_refits >= 1);
+  CHECK(off.warnings.scale_refits == 0);
+  CHECK(on.bitvio_se3->ate_trans_m.rmse < 0.5 * off.bitvio_se3->ate_trans_m.rmse);
+  CHECK(on.bitvio_se3->ate_trans_m.rmse < 0.025 * L);
+  CHECK(all_finite(on.bitvio));
 }

@@ -18,7 +18,7 @@ CHECKS=0
 run "$BITVIO" run C --duration 3.6 --out "$T/r" --no-progress --no-plots \
   --drop-frames 0.05 --frame-burst 2:10 --frame-reorder 0.01 --frame-jitter-us 100 \
   --imu-gap 2.5013:0.1 --imu-spikes 0.01 --imu-spike-size 120:12 --imu-jitter-us 50 --imu-reorder 0.01 \
-  --vo-blackout 2.8:0.3 --vo-outliers 0.05 --vo-outlier-size 0.3:10 --corrupt-images 0.02:noise --fault-seed 7
+  --vo-blackout 2.8:0.3 --vo-outliers 0.05 --vo-outlier-size 0.3:10 --vo-scale-step 3:0.5 --corrupt-images 0.02:noise --fault-seed 7
 expect_eq "faulted run exit code" "$RC" 0
 expect_contains "stdout fault line" "$OUT" "C faults: injected"
 expect_contains "stdout fault line: seen" "$OUT" "; seen "
@@ -30,6 +30,7 @@ expect_eq "spike gyro" "$(jget "$R" $O.imu_spike_gyro_rad_s)" 12
 expect_eq "corruption kind" "$(jget "$R" $O.corrupt_kind)" noise
 expect_eq "blackout" "$(jget "$R" $O.vo_blackout.duration_s)" 0.3
 expect_eq "outlier size" "$(jget "$R" $O.vo_outlier_deg)" 10
+expect_eq "scale step" "$(jget "$R" $O.vo_scale_step_factor)" 0.5
 CHECKS=$((CHECKS + 1))
 awk -v a="$(jget "$R" $O.frame_jitter_s)" 'BEGIN { exit !(a == 1e-4) }' || fail "frame jitter: $(jget "$R" $O.frame_jitter_s) s, expected 1e-4"
 I=sequences.0.faults.injected
@@ -42,7 +43,7 @@ SEEN_FRAMES=$(jget "$R" $S.frames)
 expect_eq "frames seen = in - dropped - burst" "$SEEN_FRAMES" "$((1081 - DROPPED - 10))"
 expect_eq "report frames" "$(jget "$R" sequences.0.frames)" "$SEEN_FRAMES"
 expect_eq "late frames: BIT-VO's bad stamps" "$(jget "$R" $S.bitvo_bad_timestamps)" "$(jget "$R" $S.frames_out_of_order)"
-for k in frames_dropped frames_reordered frames_jittered images_corrupted imu_spiked imu_jittered imu_reordered vo_blacked_out vo_outliers; do
+for k in frames_dropped frames_reordered frames_jittered images_corrupted imu_spiked imu_jittered imu_reordered vo_blacked_out vo_outliers vo_scaled; do
   CHECKS=$((CHECKS + 1))
   [ "$(jget "$R" $I.$k)" -gt 0 ] 2>/dev/null || fail "injected $k: $(jget "$R" $I.$k), expected > 0"
 done
@@ -54,6 +55,12 @@ expect_eq "frames.csv rows" "$(($(wc -l <"$F") - 1))" "$SEEN_FRAMES"
 expect_eq "frames.csv header" "$(head -1 "$F" | awk -F, '{ print $NF }')" vo_fault
 expect_eq "blackout rows" "$(awk -F, '$NF == "blackout"' "$F" | wc -l)" "$(jget "$R" $I.vo_blacked_out)"
 expect_eq "outlier rows" "$(awk -F, '$NF == "outlier"' "$F" | wc -l)" "$(jget "$R" $I.vo_outliers)"
+# An outlier after the step was scaled too; its row says "outlier".
+SCALED_ROWS=$(awk -F, '$NF == "scaled"' "$F" | wc -l)
+SCALED=$(jget "$R" $I.vo_scaled)
+CHECKS=$((CHECKS + 1))
+[ "$SCALED_ROWS" -gt 50 ] && [ "$SCALED" -ge "$SCALED_ROWS" ] && [ "$SCALED" -le "$((SCALED_ROWS + $(jget "$R" $I.vo_outliers)))" ] ||
+  fail "scaled poses $SCALED, rows $SCALED_ROWS"
 # Never a NaN: the JSON writer refuses non-finite numbers; the trajectories are checked here.
 for f in bitvo bitvio imu_only groundtruth; do
   CHECKS=$((CHECKS + 1))
@@ -97,6 +104,9 @@ expect_error "blackout start" "--vo-blackout" "blackout.start_s" -- "$BITVIO" ru
 expect_error "outlier share" "--vo-outliers" "outlier_share" -- "$BITVIO" run C --vo-outliers 2
 expect_error "outlier size" "--vo-outlier-size" "M:DEG" -- "$BITVIO" run C --vo-outlier-size 0.5
 expect_error "outlier angle" "--vo-outlier-size" "outlier_deg" -- "$BITVIO" run C --vo-outlier-size 0.5:400
+expect_error "scale step form" "--vo-scale-step" "T:FACTOR" -- "$BITVIO" run C --vo-scale-step 3
+expect_error "scale step factor" "--vo-scale-step" "scale_step_factor" -- "$BITVIO" run C --vo-scale-step 3:-1
+expect_error "scale refit" "scale_refit_outliers" -- "$BITVIO" run C --scale-refit -1
 expect_error "corruption kind" "--corrupt-images" "fog" -- "$BITVIO" run C --corrupt-images 0.1:fog
 expect_error "corruption share" "--corrupt-images" "corrupt_share" -- "$BITVIO" run C --corrupt-images 1.1
 expect_error "fault seed" "--fault-seed" -- "$BITVIO" run C --fault-seed many

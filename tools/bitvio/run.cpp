@@ -119,6 +119,7 @@ Json warnings_json(const pipeline::VioWarnings& w) {
   j.set("vo_gate_bypassed", static_cast<unsigned long long>(w.vo_gate_bypassed));
   j.set("vo_rejected", static_cast<unsigned long long>(w.vo_rejected));
   j.set("map_changes", static_cast<unsigned long long>(w.map_changes));
+  j.set("scale_refits", static_cast<unsigned long long>(w.scale_refits));
   j.set("filter_failures", static_cast<unsigned long long>(w.filter_failures));
   j.set("frames_out_of_order", static_cast<unsigned long long>(w.frames_out_of_order));
   j.set("total", static_cast<unsigned long long>(w.total()));
@@ -143,6 +144,7 @@ Json faults_json(const pipeline::SourceFaultCounts& c, const pipeline::VioRunRes
   in.set("imu_reordered", static_cast<Count>(c.imu_reordered));
   in.set("vo_blacked_out", static_cast<Count>(r.vo_faults.blacked_out));
   in.set("vo_outliers", static_cast<Count>(r.vo_faults.outliers));
+  in.set("vo_scaled", static_cast<Count>(r.vo_faults.scaled));
   in.set("total", static_cast<Count>(c.total() + r.vo_faults.total()));
   const pipeline::VioWarnings& w = r.warnings;
   Json seen = Json::object();
@@ -160,6 +162,7 @@ Json faults_json(const pipeline::SourceFaultCounts& c, const pipeline::VioRunRes
   seen.set("vo_gate_bypassed", static_cast<Count>(w.vo_gate_bypassed));
   seen.set("vo_rejected", static_cast<Count>(w.vo_rejected));
   seen.set("map_changes", static_cast<Count>(w.map_changes));
+  seen.set("scale_refits", static_cast<Count>(w.scale_refits));
   seen.set("realignments", static_cast<Count>(r.realignments));
   seen.set("filter_failures", static_cast<Count>(w.filter_failures));
   Json j = Json::object();
@@ -186,6 +189,7 @@ std::string faults_line(const std::string& name, const pipeline::SourceFaultCoun
   add(injected, c.imu_reordered, "IMU pairs swapped");
   add(injected, r.vo_faults.blacked_out, "VO poses withheld");
   add(injected, r.vo_faults.outliers, "VO outliers");
+  add(injected, r.vo_faults.scaled, "VO poses scaled");
   const pipeline::VioWarnings& w = r.warnings;
   add(seen, r.vo.lost, "BIT-VO lost");
   add(seen, r.vo.bad_frames, "bad frames");
@@ -200,6 +204,7 @@ std::string faults_line(const std::string& name, const pipeline::SourceFaultCoun
   add(seen, w.vo_gate_bypassed, "gate bypasses");
   add(seen, w.vo_rejected, "poses rejected");
   add(seen, w.map_changes, "map changes");
+  add(seen, w.scale_refits, "scale refits");
   add(seen, r.realignments, "realignments");
   add(seen, w.filter_failures, "filter failures");
   return name + " faults: injected " + (injected.empty() ? "nothing" : injected) + "; seen " + (seen.empty() ? "nothing" : seen);
@@ -233,6 +238,8 @@ Json fault_options_json(const pipeline::SourceFaultOptions& s, const pipeline::V
   j.set("vo_outlier_share", v.outlier_share);
   j.set("vo_outlier_m", v.outlier_m);
   j.set("vo_outlier_deg", v.outlier_deg);
+  j.set("vo_scale_step_s", v.scale_step_s);
+  j.set("vo_scale_step_factor", v.scale_step_factor);
   return j;
 }
 
@@ -443,6 +450,13 @@ void make_faults(const FaultArgs& a, pipeline::SourceFaultOptions* so, pipeline:
       o.outlier_deg = n[1];
     });
   }
+  if (!a.vo_scale_step.empty()) {
+    const std::vector<double> n = numbers("--vo-scale-step", a.vo_scale_step, 2, 2, "T:FACTOR (seconds, factor)");
+    apply("--vo-scale-step", vo, [&](VO& o) {
+      o.scale_step_s = n[0];
+      o.scale_step_factor = n[1];
+    });
+  }
   so->validate();
   vo->validate();
 }
@@ -463,6 +477,10 @@ void add_run_options(CLI::App* c, RunArgs& a) {
                 "relative random walk of the VO scale [1/sqrt(s)] (default " + std::to_string(a.scale_random_walk) + ")");
   c->add_option("--scale-window", a.scale_window,
                 "s of BIT-VO poses (of each map) that fix the scale before fusion (default " + std::to_string(a.scale_window) + ")");
+  c->add_option("--scale-refit", a.scale_refit,
+                "consecutive off-scale gated poses of one map after which the scale is fitted again (3 measured); "
+                "0: never (default " +
+                    std::to_string(a.scale_refit) + ")");
   c->add_option("--noise", a.noise, "emulator noise: off | device (default off)");
   c->add_flag("--no-progress", a.no_progress, "no progress bar");
   c->add_flag("--no-plots", a.no_plots, "no PNG plots (no gnuplot needed)");
@@ -493,6 +511,10 @@ void add_run_options(CLI::App* c, RunArgs& a) {
   c->add_option("--vo-outlier-size", f.vo_outlier_size, "outlier perturbation [m] and [deg] (default 0.5:20)")
       ->type_name("M:DEG")
       ->group(g);
+  c->add_option("--vo-scale-step", f.vo_scale_step,
+                "BIT-VO's positions scaled by FACTOR from T s on, within that map (a scale collapse)")
+      ->type_name("T:FACTOR")
+      ->group(g);
   c->add_option("--corrupt-images", f.corrupt_images, "share of images corrupted, and how (default block)")
       ->type_name("SHARE[:block|noise|black]")
       ->group(g);
@@ -508,6 +530,7 @@ int cmd_run(const RunArgs& a) {
   o.vo_covariance_scale = a.vo_covariance_scale;
   o.ekf.scale_random_walk = a.scale_random_walk;
   o.scale_window_s = a.scale_window;
+  o.scale_refit_outliers = a.scale_refit;
   o.keep_series = !a.out.empty() && !a.no_plots;  // only the plots draw them
   pipeline::SourceFaultOptions source_faults;
   make_faults(a.faults, &source_faults, &o.vo_faults);

@@ -32,6 +32,7 @@ struct FaultArgs {
   std::string vo_blackout;        // T:DUR[:PERIOD]: BIT-VO's poses withheld
   double vo_outliers = 0;         // share of BIT-VO poses perturbed
   std::string vo_outlier_size;    // M:DEG
+  std::string vo_scale_step;      // T:FACTOR: BIT-VO's positions scaled by FACTOR from T s (within that map)
   std::string corrupt_images;     // SHARE[:KIND], KIND block | noise | black
   uint64_t seed = 1;
 };
@@ -45,6 +46,7 @@ struct RunArgs {
   double vo_covariance_scale = pipeline_defaults().vo_covariance_scale;     // variance factor
   double scale_random_walk = pipeline_defaults().ekf.scale_random_walk;     // 1/sqrt(s), relative
   double scale_window = pipeline_defaults().scale_window_s;                 // s
+  int scale_refit = pipeline_defaults().scale_refit_outliers;               // gated poses in a row, 0: never
   bool no_progress = false, json = false, no_plots = false;
   SimArgs sim;
   FaultArgs faults;

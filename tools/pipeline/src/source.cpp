@@ -175,6 +175,7 @@ const char* to_string(VoFault f) {
     case VoFault::None: return "none";
     case VoFault::Blackout: return "blackout";
     case VoFault::Outlier: return "outlier";
+    case VoFault::Scaled: return "scaled";
   }
   return "?";
 }
@@ -208,7 +209,7 @@ size_t SourceFaultCounts::total() const {
          imu_jittered + imu_reordered;
 }
 
-bool VoFaultOptions::any() const { return blackout.active() || outlier_share > 0; }
+bool VoFaultOptions::any() const { return blackout.active() || outlier_share > 0 || (scale_step_s >= 0 && scale_step_factor != 1); }
 
 void VoFaultOptions::validate() const {
   const std::string me = "VoFaultOptions";
@@ -218,6 +219,9 @@ void VoFaultOptions::validate() const {
   check_nonneg(outlier_m, me, "outlier_m");
   if (!(outlier_deg >= 0 && outlier_deg <= 180))
     throw std::invalid_argument(me + ": outlier_deg = " + std::to_string(outlier_deg) + " must be in [0, 180]");
+  if (!std::isfinite(scale_step_s)) throw std::invalid_argument(me + ": scale_step_s must be finite");
+  if (!(scale_step_factor > 0) || !std::isfinite(scale_step_factor))
+    throw std::invalid_argument(me + ": scale_step_factor = " + std::to_string(scale_step_factor) + " must be > 0");
 }
 
 namespace {

@@ -48,7 +48,7 @@ const char* to_string(VioInit i) {
 
 size_t VioWarnings::total() const {
   return imu_nonfinite + imu_out_of_order + imu_gaps + imu_spikes + vo_covariance_repaired + vo_covariance_rejected +
-         vo_outliers + vo_gate_bypassed + vo_rejected + map_changes + filter_failures + frames_out_of_order;
+         vo_outliers + vo_gate_bypassed + vo_rejected + map_changes + scale_refits + filter_failures + frames_out_of_order;
 }
 
 void ImuCheckOptions::validate() const {
@@ -83,6 +83,10 @@ void VioRunOptions::validate() const {
   pos(max_dead_reckoning_s, "max_dead_reckoning_s");
   nonneg(scale_min_rel_sigma, "scale_min_rel_sigma");
   pos(scale_max_rel_sigma, "scale_max_rel_sigma");
+  if (scale_refit_outliers < 0) throw std::invalid_argument("VioRunOptions: scale_refit_outliers must be >= 0");
+  if (!(scale_refit_ratio > 1) || !std::isfinite(scale_refit_ratio))
+    throw std::invalid_argument("VioRunOptions: scale_refit_ratio must be > 1");
+  pos(scale_refit_min_motion_m, "scale_refit_min_motion_m");
   pos(still_velocity_sigma, "still_velocity_sigma");
   pos(still_tilt_sigma, "still_tilt_sigma");
   pos(still_yaw_sigma, "still_yaw_sigma");
@@ -407,11 +411,7 @@ class Vio {
     if (st.map_id != map_id_) {
       if (fusing_) ++w_.map_changes;
       map_id_ = st.map_id;
-      fusing_ = false;
-      clone_wanted_ = false;
-      ekf_.drop_clone();
-      scale_.clear();
-      align_.clear();
+      pause_fusion();
     }
     if (!running_) {
       if (init_tried_still_) try_align(cur, pd.imu_next, now, false);
@@ -429,7 +429,10 @@ class Vio {
     if (!fusing_) {
       if (!pd.T_w_c) return;  // the filter started after its frame: no pair
       scale_.push_back(ScalePair{cur, *pd.T_w_c});
-      if (fit_scale()) begin_fusion(cur);
+      if (fit_scale()) {
+        begin_fusion(cur);
+        ref_T_w_c_ = pd.T_w_c;  // the fit changed lambda only
+      }
       return;
     }
     if (o_.mode == VioMode::Relative) {
@@ -437,6 +440,7 @@ class Vio {
         if (ekf_.clone_pose(cur.t_ns)) {
           clone_wanted_ = false;
           ref_ = cur;
+          ref_T_w_c_ = pd.T_w_c;
         }
         return;
       }
@@ -445,15 +449,47 @@ class Vio {
       Quaterniond q_z;
       Matrix6d S_z;
       fusion::relative_pose(ref_.p, ref_.q, ref_.S, cur.p, cur.q, cur.S, &p_z, &q_z, &S_z);
+      const bool off_scale = scale_off(p_z, pd.T_w_c);
       out->update = ekf_.update_relative(cur.t_ns, p_z, q_z, S_z, true);
       ref_ = cur;
+      ref_T_w_c_ = pd.T_w_c;
       if (*out->update != fusion::UpdateStatus::Applied && !ekf_.clone_pose(cur.t_ns)) ++w_.filter_failures;
+      count(cur.t_ns, out);
+      gated_run_ = *out->update == fusion::UpdateStatus::Outlier && off_scale ? gated_run_ + 1 : 0;
+      // Fitting lambda at once from the run's own poses was tried: better on
+      // a clean scale step, worse on suite E with black frames (docs/reliability.md).
+      if (o_.scale_refit_outliers > 0 && gated_run_ >= o_.scale_refit_outliers) {
+        ++w_.scale_refits;
+        pause_fusion();
+      }
     } else {
       if (seconds(cur.t_ns - ref_.t_ns) < o_.absolute_interval_s - 1e-6) return;
       out->update = ekf_.update_pose(cur.t_ns, cur.p, cur.q, cur.S);
       ref_ = cur;
+      count(cur.t_ns, out);
     }
-    count(cur.t_ns, out);
+  }
+
+  // Whether a relative translation p_z (vision units) over lambda is more
+  // than scale_refit_ratio off the filter's camera path since the clone
+  // (either way). No verdict without both camera poses or enough motion.
+  bool scale_off(const Vector3d& p_z, const std::optional<eval::Pose>& T_now) const {
+    if (!ref_T_w_c_ || !T_now) return false;
+    const double d_m = (T_now->p_w_b - ref_T_w_c_->p_w_b).norm();
+    if (d_m < o_.scale_refit_min_motion_m) return false;
+    const double ratio = p_z.norm() / (ekf_.state().lambda * d_m);
+    return !(ratio < o_.scale_refit_ratio && ratio * o_.scale_refit_ratio > 1.0);
+  }
+
+  // Until the next scale fit (or alignment): a new map, or a scale that no
+  // longer fits this one.
+  void pause_fusion() {
+    fusing_ = false;
+    clone_wanted_ = false;
+    gated_run_ = 0;
+    ekf_.drop_clone();
+    scale_.clear();
+    align_.clear();
   }
 
   void count(int64_t pose_t_ns, VioFrame* out) {
@@ -542,6 +578,7 @@ class Vio {
   void begin_fusion(const VoPose& cur) {
     fusing_ = true;
     ref_ = cur;
+    ref_T_w_c_.reset();
     scale_.clear();
     clone_wanted_ = false;
     if (o_.mode != VioMode::Relative || ekf_.clone_pose(cur.t_ns)) return;
@@ -619,6 +656,7 @@ class Vio {
   std::deque<ScalePair> scale_;
   int map_id_ = -1;
   VoPose ref_;  // the VO pose of the clone (Relative) or of the last update (Absolute)
+  std::optional<eval::Pose> ref_T_w_c_;  // the filter's camera at ref_ before its update (Relative; scale_off)
   double filter_start_s_ = -1, fusion_start_s_ = -1, lambda_initial_ = 0;
   size_t updates_ = 0;
   double nis_sum_ = 0;
@@ -629,6 +667,7 @@ class Vio {
   std::deque<PendingPose> pending_;  // BIT-VO's poses on their way (vo_latency_s)
   int64_t latency_ns_ = 0;
   bool clone_wanted_ = false;  // fusing, but the first clone waits (begin_fusion)
+  int gated_run_ = 0;          // consecutive gated off-scale poses of this map (scale_refit_outliers)
 };
 
 // VioRunOptions::vo_faults on the link from BIT-VO to the filter.
@@ -653,7 +692,8 @@ class VoFaultInjector {
       ++counts_.blacked_out;
       return VoFault::Blackout;
     }
-    if (!outlier) return VoFault::None;
+    const VoFault scaled = scale_step(sf, &st);
+    if (!outlier) return scaled;
     const double units_per_m = scale(filter_lambda);
     st.T_v_c.p += dir * (o_.outlier_m * units_per_m);
     st.T_v_c.q = (st.T_v_c.q * fusion::exp_so3(axis * (o_.outlier_deg * std::numbers::pi / 180.0))).normalized();
@@ -663,6 +703,19 @@ class VoFaultInjector {
   const VoFaultCounts& counts() const { return counts_; }
 
  private:
+  VoFault scale_step(const SourceFrame& sf, bitvo::FrameStats* st) {
+    if (o_.scale_step_s < 0 || seconds(sf.t_ns - *t0_) < o_.scale_step_s) return VoFault::None;
+    if (!step_origin_) step_origin_ = std::make_pair(st->map_id, st->T_v_c.p);
+    if (st->map_id != step_origin_->first) return VoFault::None;
+    const double f = o_.scale_step_factor;
+    st->T_v_c.p = step_origin_->second + f * (st->T_v_c.p - step_origin_->second);
+    st->covariance.topLeftCorner<3, 3>() *= f * f;
+    st->covariance.topRightCorner<3, 3>() *= f;
+    st->covariance.bottomLeftCorner<3, 3>() *= f;
+    ++counts_.scaled;
+    return VoFault::Scaled;
+  }
+
   Vector3d random_direction() {
     std::normal_distribution<double> n(0.0, 1.0);
     for (;;) {
@@ -705,6 +758,7 @@ class VoFaultInjector {
   std::mt19937_64 rng_;
   VoFaultCounts counts_;
   std::optional<int64_t> t0_;
+  std::optional<std::pair<int, Vector3d>> step_origin_;  // scale_step: the map and the VO position it scales about
   int map_id_ = -1;
   std::optional<std::pair<Vector3d, Vector3d>> origin_;  // the map's first pose: VO position, true position
   double num_ = 0, den_ = 0, max_dg_ = 0;

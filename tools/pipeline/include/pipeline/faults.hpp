@@ -150,18 +150,26 @@ struct VoFaultOptions {
   // ground truth, by the previous map's, else by the filter's current lambda.
   double outlier_m = 0.5;             // m, >= 0
   double outlier_deg = 20;            // deg, in [0, 180]
+  // A scale collapse (or jump) within one map, as monocular VO shows in a
+  // turn: from scale_step_s seconds on, BIT-VO's positions are scaled by
+  // scale_step_factor about its position at the first pose from then (the
+  // translation covariance by its square), up to the end of that map.
+  double scale_step_s = -1;           // s from the first frame; < 0: off
+  double scale_step_factor = 1;       // > 0
   bool any() const;
   void validate() const;              // throws std::invalid_argument naming the field
 };
 
-// What the link did to one frame's pose.
-enum class VoFault { None, Blackout, Outlier };
+// What the link did to one frame's pose (an outlier after a scale step was
+// scaled first; it reads Outlier).
+enum class VoFault { None, Blackout, Outlier, Scaled };
 const char* to_string(VoFault f);
 
 struct VoFaultCounts {
   size_t blacked_out = 0;   // poses withheld
   size_t outliers = 0;      // poses perturbed
-  size_t total() const { return blacked_out + outliers; }
+  size_t scaled = 0;        // poses scaled by the scale step
+  size_t total() const { return blacked_out + outliers + scaled; }
 };
 
 }  // namespace pipeline

@@ -107,6 +107,20 @@ struct VioRunOptions {
   double max_dead_reckoning_s = 3.0;   // s, > 0
   double scale_min_rel_sigma = 0.03;   // >= 0: floor of lambda's relative 1-sigma when it is fitted
   double scale_max_rel_sigma = 0.3;    // > 0: a fit less certain than this waits for more poses
+  // BIT-VO's scale can collapse within one map (a turn that renews the view:
+  // docs/bitvo.md); its poses are then all gated, for lambda's random walk
+  // cannot follow. A gated relative pose whose translation, over lambda, is
+  // more than scale_refit_ratio times longer or shorter than the filter's
+  // own (over at least scale_refit_min_motion_m) says the scale is off.
+  // After scale_refit_outliers such poses in a row, relative mode pauses
+  // fusion and fits lambda again, as for a new map, from the poses that
+  // follow. 0: never (the EKF's gate bypass, ekf.max_consecutive_outliers,
+  // then comes first). Off by default: on the fault table it cures some
+  // runs and spoils others, where the new fit never succeeds and the filter
+  // dead-reckons or realigns badly (docs/reliability.md); 3 is the value measured.
+  int scale_refit_outliers = 0;          // >= 0
+  double scale_refit_ratio = 1.5;        // > 1
+  double scale_refit_min_motion_m = 0.02;  // m, > 0: the filter's camera path between the two poses
   // Prior 1-sigmas (IMU frame). A still start couples the tilt to the
   // accelerometer bias (vio_run.cpp: still_covariance).
   double still_velocity_sigma = 0.005; // m/s, at rest
@@ -141,6 +155,7 @@ struct VioWarnings {
   size_t vo_gate_bypassed = 0;   // applied ungated after a run of outliers
   size_t vo_rejected = 0;        // other filter refusals (UpdateStatus other than Applied / Outlier)
   size_t map_changes = 0;        // BIT-VO re-initialisations: fusion paused and lambda refitted
+  size_t scale_refits = 0;       // runs of scale_refit_outliers gated off-scale poses in one map: fusion paused and lambda refitted
   size_t filter_failures = 0;    // IMU steps the filter refused (NumericalFailure)
   size_t frames_out_of_order = 0;  // frames stamped not after the previous one: not filtered, no output pose
   size_t total() const;
