@@ -457,7 +457,7 @@ class Vio {
       count(cur.t_ns, out);
       gated_run_ = *out->update == fusion::UpdateStatus::Outlier && off_scale ? gated_run_ + 1 : 0;
       // Fitting lambda at once from the run's own poses was tried: better on
-      // a clean scale step, worse on suite E with black frames (docs/reliability.md).
+      // a clean scale step, worse on suite E with black frames (docs/results.md).
       if (o_.scale_refit_outliers > 0 && gated_run_ >= o_.scale_refit_outliers) {
         ++w_.scale_refits;
         pause_fusion();
