@@ -385,6 +385,12 @@ TEST_CASE("Fault options: validate() names the field", "[pipeline][faults]") {
   r = {};
   r.scale_refit_min_motion_m = 0;
   CHECK_THROWS_WITH(r.validate(), Catch::Contains("scale_refit_min_motion_m"));
+  r = {};
+  r.scale_refit_timeout_s = 0;
+  CHECK_THROWS_WITH(r.validate(), Catch::Contains("scale_refit_timeout_s"));
+  r = {};
+  r.scale_refit_fallback_rel_sigma = std::numeric_limits<double>::quiet_NaN();
+  CHECK_THROWS_WITH(r.validate(), Catch::Contains("scale_refit_fallback_rel_sigma"));
   CHECK(pipeline::parse_image_corruption("noise") == pipeline::ImageCorruption::SaltPepper);
   CHECK_THROWS_WITH(pipeline::parse_image_corruption("fog"), Catch::Contains("fog"));
   CHECK(pipeline::FaultWindow{1.0, 0.5, 2.0}.contains(3.2));
@@ -652,8 +658,34 @@ TEST_CASE("Pipeline faults: a scale collapse within BIT-VO's map is injected exa
                 << x.r.warnings.scale_refits);
   CHECK(x.r.warnings.vo_outliers >= c.r.warnings.vo_outliers + 3);
   CHECK(x.r.warnings.scale_refits >= 1);
-  CHECK(c.r.warnings.scale_refits == 0);  // off by default
+  CHECK(x.r.warnings.scale_refit_fallbacks == 0);  // the new fit succeeds within scale_refit_timeout_s
+  CHECK(c.r.warnings.scale_refits == 0);  // the fault-free run has no off-scale poses
   check_sound(x, 0.05);
+
+  // A refit that cannot succeed in time (here: sooner than the scale window
+  // of 0.8 s fills) gives up, and fusion resumes with the lambda the filter
+  // had, at once and exactly.
+  pipeline::VioRunOptions g = o;
+  g.scale_refit_timeout_s = 0.05;
+  const Run gave_up = run(SourceFaultOptions{}, g);
+  INFO("refits " << gave_up.r.warnings.scale_refits << ", given up " << gave_up.r.warnings.scale_refit_fallbacks);
+  CHECK(gave_up.r.warnings.scale_refits >= 1);
+  CHECK(gave_up.r.warnings.scale_refit_fallbacks == gave_up.r.warnings.scale_refits);
+  size_t resumed = 0;
+  for (size_t k = 1; k < gave_up.frames.size(); ++k) {
+    const pipeline::VioFrame& p = gave_up.frames[k - 1];
+    if (!p.fusing || gave_up.frames[k].fusing || gave_up.frames[k].vo.stats.map_id != p.vo.stats.map_id) continue;
+    size_t j = k;  // a refit paused fusion at frame k: find where it resumed
+    while (j < gave_up.frames.size() && !gave_up.frames[j].fusing) ++j;
+    if (j == gave_up.frames.size()) break;  // the sequence ended first
+    ++resumed;
+    const double waited = static_cast<double>(gave_up.frames[j].vo.stats.t_ns - p.vo.stats.t_ns) * 1e-9;
+    CHECK(waited < g.scale_refit_timeout_s + 0.02);
+    CHECK(gave_up.frames[j].lambda == p.lambda);
+  }
+  CHECK(resumed >= 1);
+  check_sound(gave_up, 0.05);
+
   o.scale_refit_outliers = 0;
   const Run off = run(SourceFaultOptions{}, o);
   CHECK(off.r.warnings.scale_refits == 0);

@@ -11,6 +11,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <vector>
 
 #include "pipeline/faults.hpp"
 #include "pipeline/vio_run.hpp"
@@ -80,10 +81,24 @@ class FaultySource final : public pipeline::FrameSource {
   size_t index_ = 0;
 };
 
+// One sequence of the suite under source faults, with the refit after
+// refit_outliers off-scale gated poses (0: never).
+pipeline::VioRunResult run_faulty(const char* name, const pipeline::SourceFaultOptions& so, int refit_outliers) {
+  sim::Sequence seq = make_sequence(name);
+  pipeline::SimSource sim_src(seq, name);
+  pipeline::FaultySource src(sim_src, so);
+  pipeline::VioRunOptions o;
+  o.scale_refit_outliers = refit_outliers;
+  return pipeline::run_vio(src, o);
+}
 }  // namespace
 
 TEST_CASE("BIT-VIO on suite F: metric, below BIT-VO, and far smoother", "[pipeline][vio]") {
-  const pipeline::VioRunResult r = run("F");
+  sim::Sequence seq = make_sequence("F");
+  pipeline::SimSource src(seq, "F");
+  std::vector<pipeline::VioFrame> frames;
+  const pipeline::VioRunOptions o;
+  const pipeline::VioRunResult r = pipeline::run_vio(src, o, [&](const pipeline::VioFrame& f) { frames.push_back(f); });
   REQUIRE(r.init == pipeline::VioInit::Still);
   REQUIRE(r.vo.ate_sim3.has_value());
   REQUIRE(r.bitvio_se3.has_value());
@@ -111,6 +126,38 @@ TEST_CASE("BIT-VIO on suite F: metric, below BIT-VO, and far smoother", "[pipeli
   // frame from the filter's start.
   CHECK(r.bitvio.size() == r.imu_only.size());
   CHECK(r.bitvio_se3->pairs == r.bitvio.size());
+
+  // The published pose takes each correction over output_smoothing_s: its
+  // offset from the filter's pose decays exactly exponentially between
+  // updates, and it does not jump where the filter does.
+  const double tau = o.output_smoothing_s;
+  REQUIRE(tau > 0);
+  CHECK(r.jitter_bitvio_m * 5 <= r.jitter_bitvio_filter_m);
+  size_t decays = 0, jumps = 0;
+  for (size_t k = 1; k < frames.size(); ++k) {
+    const pipeline::VioFrame &a = frames[k - 1], &b = frames[k];
+    if (!a.valid || !b.valid) continue;
+    const Eigen::Vector3d off_a = a.T_w_c.p_w_b - a.T_w_c_filter.p_w_b, off_b = b.T_w_c.p_w_b - b.T_w_c_filter.p_w_b;
+    const double dt = static_cast<double>(b.T_w_c.t_ns - a.T_w_c.t_ns) * 1e-9;
+    const Eigen::Vector3d step_filter = b.T_w_c_filter.p_w_b - a.T_w_c_filter.p_w_b;
+    if (!b.updated) {
+      ++decays;
+      REQUIRE((off_b - std::exp(-dt / tau) * off_a).norm() <= 1e-9);
+      continue;
+    }
+    // At an update, the published step is the filter's motion without the
+    // correction: under 1 cm at the suite's speeds, where the filter's own
+    // step shows the jump.
+    if (step_filter.norm() > 0.01) ++jumps;
+    CHECK((b.T_w_c.p_w_b - a.T_w_c.p_w_b).norm() < 0.01);
+  }
+  CHECK(decays > 1000);
+  CHECK(jumps >= 3);
+  double max_off = 0;
+  for (const pipeline::VioFrame& f : frames)
+    if (f.valid) max_off = std::max(max_off, (f.T_w_c.p_w_b - f.T_w_c_filter.p_w_b).norm());
+  INFO("largest offset " << max_off << " m, jumps over 1 cm " << jumps);
+  CHECK(max_off < 0.05);
 }
 
 TEST_CASE("BIT-VIO: bad IMU samples are counted exactly, repaired or dropped, and the run stays sound",
@@ -296,18 +343,10 @@ TEST_CASE("BIT-VIO: when BIT-VO's scale collapses in a turn (suite E, 5 % black 
   // The black frames make BIT-VO lose most of its scale in E's turn (its
   // Sim(3) ATE 20 cm instead of 4): the filter gates those poses, and without
   // a refit the first one that passes its gate drags it away (docs/reliability.md).
-  auto run_e = [](int refit_outliers) {
-    sim::Sequence seq = make_sequence("E");
-    pipeline::SimSource sim_src(seq, "E");
-    pipeline::SourceFaultOptions so;
-    so.corrupt_share = 0.05;
-    so.corrupt_kind = pipeline::ImageCorruption::Black;
-    pipeline::FaultySource src(sim_src, so);
-    pipeline::VioRunOptions o;
-    o.scale_refit_outliers = refit_outliers;
-    return pipeline::run_vio(src, o);
-  };
-  const pipeline::VioRunResult on = run_e(3), off = run_e(0);
+  pipeline::SourceFaultOptions so;
+  so.corrupt_share = 0.05;
+  so.corrupt_kind = pipeline::ImageCorruption::Black;
+  const pipeline::VioRunResult on = run_faulty("E", so, 3), off = run_faulty("E", so, 0);
   REQUIRE(on.bitvio_se3.has_value());
   REQUIRE(off.bitvio_se3.has_value());
   const double L = on.vo.path_length_m;
@@ -318,5 +357,25 @@ TEST_CASE("BIT-VIO: when BIT-VO's scale collapses in a turn (suite E, 5 % black 
   CHECK(off.warnings.scale_refits == 0);
   CHECK(on.bitvio_se3->ate_trans_m.rmse < 0.5 * off.bitvio_se3->ate_trans_m.rmse);
   CHECK(on.bitvio_se3->ate_trans_m.rmse < 0.025 * L);
+  CHECK(all_finite(on.bitvio));
+}
+
+TEST_CASE("BIT-VIO: a refit does not strand the filter (suite F, stamp jitter)", "[pipeline][vio][refit]") {
+  // Here the refit starts while BIT-VO's poses stay noisy; before a waiting
+  // refit was kept from realigning the filter, F ended at 8.5 % of its path
+  // (IMU-only dead reckoning, then a bad realignment after 3 s).
+  pipeline::SourceFaultOptions so;
+  so.frame_jitter_s = 300e-6;
+  so.imu_jitter_s = 200e-6;
+  const pipeline::VioRunResult on = run_faulty("F", so, 3);
+  REQUIRE(on.bitvio_se3.has_value());
+  const double L = on.vo.path_length_m;
+  INFO("SE(3) ATE " << on.bitvio_se3->ate_trans_m.rmse << " m, path " << L << " m; refits "
+                    << on.warnings.scale_refits << ", given up " << on.warnings.scale_refit_fallbacks
+                    << ", realignments " << on.realignments << ", poses fused " << on.updates);
+  CHECK(on.warnings.scale_refits >= 1);
+  CHECK(on.realignments == 0);
+  CHECK(on.updates >= 4);
+  CHECK(on.bitvio_se3->ate_trans_m.rmse < 0.02 * L);
   CHECK(all_finite(on.bitvio));
 }

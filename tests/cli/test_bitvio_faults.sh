@@ -49,6 +49,10 @@ for k in frames_dropped frames_reordered frames_jittered images_corrupted imu_sp
 done
 CHECKS=$((CHECKS + 1))
 [ "$(jget "$R" $S.imu_gaps)" -ge 1 ] 2>/dev/null || fail "the IMU gap was not seen: $(jget "$R" $S.imu_gaps)"
+# A refit that gave up was a refit first.
+CHECKS=$((CHECKS + 1))
+[ "$(jget "$R" $S.scale_refit_fallbacks)" -le "$(jget "$R" $S.scale_refits)" ] 2>/dev/null ||
+  fail "refits given up: $(jget "$R" $S.scale_refit_fallbacks), refits $(jget "$R" $S.scale_refits)"
 # frames.csv: one row per frame seen, the last column says what the link did.
 F="$T/r/C/frames.csv"
 expect_eq "frames.csv rows" "$(($(wc -l <"$F") - 1))" "$SEEN_FRAMES"
@@ -107,6 +111,8 @@ expect_error "outlier angle" "--vo-outlier-size" "outlier_deg" -- "$BITVIO" run 
 expect_error "scale step form" "--vo-scale-step" "T:FACTOR" -- "$BITVIO" run C --vo-scale-step 3
 expect_error "scale step factor" "--vo-scale-step" "scale_step_factor" -- "$BITVIO" run C --vo-scale-step 3:-1
 expect_error "scale refit" "scale_refit_outliers" -- "$BITVIO" run C --scale-refit -1
+expect_error "scale refit ratio" "scale_refit_ratio" -- "$BITVIO" run C --scale-refit-ratio 1
+expect_error "scale refit timeout" "scale_refit_timeout_s" -- "$BITVIO" run C --scale-refit-timeout 0
 expect_error "corruption kind" "--corrupt-images" "fog" -- "$BITVIO" run C --corrupt-images 0.1:fog
 expect_error "corruption share" "--corrupt-images" "corrupt_share" -- "$BITVIO" run C --corrupt-images 1.1
 expect_error "fault seed" "--fault-seed" -- "$BITVIO" run C --fault-seed many

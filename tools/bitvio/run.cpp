@@ -120,6 +120,7 @@ Json warnings_json(const pipeline::VioWarnings& w) {
   j.set("vo_rejected", static_cast<unsigned long long>(w.vo_rejected));
   j.set("map_changes", static_cast<unsigned long long>(w.map_changes));
   j.set("scale_refits", static_cast<unsigned long long>(w.scale_refits));
+  j.set("scale_refit_fallbacks", static_cast<unsigned long long>(w.scale_refit_fallbacks));
   j.set("filter_failures", static_cast<unsigned long long>(w.filter_failures));
   j.set("frames_out_of_order", static_cast<unsigned long long>(w.frames_out_of_order));
   j.set("total", static_cast<unsigned long long>(w.total()));
@@ -163,6 +164,7 @@ Json faults_json(const pipeline::SourceFaultCounts& c, const pipeline::VioRunRes
   seen.set("vo_rejected", static_cast<Count>(w.vo_rejected));
   seen.set("map_changes", static_cast<Count>(w.map_changes));
   seen.set("scale_refits", static_cast<Count>(w.scale_refits));
+  seen.set("scale_refit_fallbacks", static_cast<Count>(w.scale_refit_fallbacks));
   seen.set("realignments", static_cast<Count>(r.realignments));
   seen.set("filter_failures", static_cast<Count>(w.filter_failures));
   Json j = Json::object();
@@ -205,6 +207,7 @@ std::string faults_line(const std::string& name, const pipeline::SourceFaultCoun
   add(seen, w.vo_rejected, "poses rejected");
   add(seen, w.map_changes, "map changes");
   add(seen, w.scale_refits, "scale refits");
+  add(seen, w.scale_refit_fallbacks, "refits given up");
   add(seen, r.realignments, "realignments");
   add(seen, w.filter_failures, "filter failures");
   return name + " faults: injected " + (injected.empty() ? "nothing" : injected) + "; seen " + (seen.empty() ? "nothing" : seen);
@@ -260,6 +263,7 @@ Json sequence_json(const std::string& name, const pipeline::VioRunResult& r, con
   Json vio = ate_json(r.bitvio_se3, L, r.jitter_bitvio_m);
   vio.set("align", "se3");
   vio.set("sim3", ate_json(r.bitvio_sim3, L, r.jitter_bitvio_m));
+  vio.set("filter_jitter", r.jitter_bitvio_filter_m);
   Json same = Json::object();  // over BIT-VO's posed frames only (jitter: that of the whole run)
   if (r.bitvio_se3_on_bitvo_frames) {
     same.set("rmse", r.bitvio_se3_on_bitvo_frames->ate_trans_m.rmse);
@@ -308,7 +312,7 @@ std::ofstream open_frames_csv(const fs::path& dir) {
   make_dir(dir);
   std::ofstream f(dir / "frames.csv");
   if (!f) throw std::runtime_error((dir / "frames.csv").string() + ": cannot write");
-  f << "t_ns,vo_status,map_id,inliers,vio_valid,fusing,updated,update_status,update_pose_t_ns,nis,lambda,x,y,z,frontend_us,bitvo_us,filter_us,vo_fault\n";
+  f << "t_ns,vo_status,map_id,inliers,vio_valid,fusing,updated,update_status,update_pose_t_ns,nis,lambda,x,y,z,filter_x,filter_y,filter_z,frontend_us,bitvo_us,filter_us,vo_fault\n";
   f << std::setprecision(9);
   return f;
 }
@@ -316,10 +320,11 @@ std::ofstream open_frames_csv(const fs::path& dir) {
 // One row per frame (docs/results.md).
 void write_frame_row(std::ofstream& f, const pipeline::VioFrame& v) {
   const bitvo::FrameStats& s = v.vo.stats;
-  const Eigen::Vector3d& p = v.T_w_c.p_w_b;
+  const Eigen::Vector3d &p = v.T_w_c.p_w_b, &pf = v.T_w_c_filter.p_w_b;
   f << s.t_ns << ',' << bitvo::to_string(s.status) << ',' << s.map_id << ',' << s.inliers << ',' << (v.valid ? 1 : 0) << ','
     << (v.fusing ? 1 : 0) << ',' << (v.updated ? 1 : 0) << ',' << (v.update ? fusion::to_string(*v.update) : "")
-    << ',' << (v.update ? std::to_string(v.update_pose_t_ns) : "") << ',' << v.nis << ',' << v.lambda << ',' << p.x() << ',' << p.y() << ',' << p.z() << ',' << v.vo.frontend_us << ',' << s.time_us << ','
+    << ',' << (v.update ? std::to_string(v.update_pose_t_ns) : "") << ',' << v.nis << ',' << v.lambda << ',' << p.x() << ',' << p.y() << ',' << p.z() << ','
+    << pf.x() << ',' << pf.y() << ',' << pf.z() << ',' << v.vo.frontend_us << ',' << s.time_us << ','
     << v.filter_us << ',' << (v.vo_fault == pipeline::VoFault::None ? "" : pipeline::to_string(v.vo_fault)) << '\n';
 }
 
@@ -481,6 +486,15 @@ void add_run_options(CLI::App* c, RunArgs& a) {
                 "consecutive off-scale gated poses of one map after which the scale is fitted again (3 measured); "
                 "0: never (default " +
                     std::to_string(a.scale_refit) + ")");
+  c->add_option("--smoothing", a.output_smoothing,
+                "s: the published pose takes each update's correction over this time constant; 0: the filter's pose "
+                "(default " + std::to_string(a.output_smoothing) + ")");
+  c->add_option("--scale-refit-ratio", a.scale_refit_ratio,
+                "a gated pose whose length over the scale is this many times longer or shorter than the filter's "
+                "own path is off-scale (default " + std::to_string(a.scale_refit_ratio) + ")");
+  c->add_option("--scale-refit-timeout", a.scale_refit_timeout,
+                "s of BIT-VO poses a scale refit may take before fusion resumes with the previous, widened scale "
+                "(default " + std::to_string(a.scale_refit_timeout) + ")");
   c->add_option("--noise", a.noise, "emulator noise: off | device (default off)");
   c->add_flag("--no-progress", a.no_progress, "no progress bar");
   c->add_flag("--no-plots", a.no_plots, "no PNG plots (no gnuplot needed)");
@@ -531,6 +545,9 @@ int cmd_run(const RunArgs& a) {
   o.ekf.scale_random_walk = a.scale_random_walk;
   o.scale_window_s = a.scale_window;
   o.scale_refit_outliers = a.scale_refit;
+  o.scale_refit_timeout_s = a.scale_refit_timeout;
+  o.scale_refit_ratio = a.scale_refit_ratio;
+  o.output_smoothing_s = a.output_smoothing;
   o.keep_series = !a.out.empty() && !a.no_plots;  // only the plots draw them
   pipeline::SourceFaultOptions source_faults;
   make_faults(a.faults, &source_faults, &o.vo_faults);

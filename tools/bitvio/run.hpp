@@ -47,6 +47,9 @@ struct RunArgs {
   double scale_random_walk = pipeline_defaults().ekf.scale_random_walk;     // 1/sqrt(s), relative
   double scale_window = pipeline_defaults().scale_window_s;                 // s
   int scale_refit = pipeline_defaults().scale_refit_outliers;               // gated poses in a row, 0: never
+  double scale_refit_timeout = pipeline_defaults().scale_refit_timeout_s;   // s
+  double scale_refit_ratio = pipeline_defaults().scale_refit_ratio;         // > 1
+  double output_smoothing = pipeline_defaults().output_smoothing_s;         // s
   bool no_progress = false, json = false, no_plots = false;
   SimArgs sim;
   FaultArgs faults;

@@ -69,4 +69,16 @@ EvalResult evaluate(const Trajectory& gt, const Trajectory& est, const EvalOptio
 // Invariant to rigid motion of the whole trajectory; scaled by a Sim(3).
 double jitter_m(const Trajectory& t);
 
+// The same, one pose at a time (a trajectory that is never stored).
+class JitterAccumulator {
+ public:
+  void add(const Pose& p);
+  double rms_m() const;
+
+ private:
+  Pose a_, b_;  // the two poses before the next
+  size_t seen_ = 0, n_ = 0;
+  double sum_ = 0;
+};
+
 }  // namespace eval

@@ -169,16 +169,25 @@ EvalResult evaluate(const Trajectory& gt, const Trajectory& est, const EvalOptio
   return r;
 }
 
-double jitter_m(const Trajectory& t) {
-  double sum = 0;
-  size_t n = 0;
-  for (size_t k = 1; k + 1 < t.size(); ++k) {
-    const int64_t d1 = t[k].t_ns - t[k - 1].t_ns, d2 = t[k + 1].t_ns - t[k].t_ns;
-    if (d1 <= 0 || d2 <= 0 || std::llabs(d1 - d2) * 100 > std::max(d1, d2)) continue;
-    sum += (t[k + 1].p_w_b - 2.0 * t[k].p_w_b + t[k - 1].p_w_b).squaredNorm();
-    ++n;
+void JitterAccumulator::add(const Pose& p) {
+  if (seen_ >= 2) {
+    const int64_t d1 = b_.t_ns - a_.t_ns, d2 = p.t_ns - b_.t_ns;
+    if (d1 > 0 && d2 > 0 && std::llabs(d1 - d2) * 100 <= std::max(d1, d2)) {
+      sum_ += (p.p_w_b - 2.0 * b_.p_w_b + a_.p_w_b).squaredNorm();
+      ++n_;
+    }
   }
-  return n ? std::sqrt(sum / static_cast<double>(n)) : 0.0;
+  a_ = b_;
+  b_ = p;
+  ++seen_;
+}
+
+double JitterAccumulator::rms_m() const { return n_ ? std::sqrt(sum_ / static_cast<double>(n_)) : 0.0; }
+
+double jitter_m(const Trajectory& t) {
+  JitterAccumulator j;
+  for (const Pose& p : t) j.add(p);
+  return j.rms_m();
 }
 
 }  // namespace eval

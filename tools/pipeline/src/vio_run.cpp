@@ -48,7 +48,8 @@ const char* to_string(VioInit i) {
 
 size_t VioWarnings::total() const {
   return imu_nonfinite + imu_out_of_order + imu_gaps + imu_spikes + vo_covariance_repaired + vo_covariance_rejected +
-         vo_outliers + vo_gate_bypassed + vo_rejected + map_changes + scale_refits + filter_failures + frames_out_of_order;
+         vo_outliers + vo_gate_bypassed + vo_rejected + map_changes + scale_refits + scale_refit_fallbacks +
+         filter_failures + frames_out_of_order;
 }
 
 void ImuCheckOptions::validate() const {
@@ -77,6 +78,8 @@ void VioRunOptions::validate() const {
   pos(relative_interval_s, "relative_interval_s");
   nonneg(absolute_interval_s, "absolute_interval_s");
   pos(vo_covariance_scale, "vo_covariance_scale");
+  if (!(output_smoothing_s >= 0) || !std::isfinite(output_smoothing_s))
+    throw std::invalid_argument("VioRunOptions: output_smoothing_s must be >= 0");
   pos(still_window_s, "still_window_s");
   pos(scale_window_s, "scale_window_s");
   pos(min_scale_motion_m, "min_scale_motion_m");
@@ -87,6 +90,9 @@ void VioRunOptions::validate() const {
   if (!(scale_refit_ratio > 1) || !std::isfinite(scale_refit_ratio))
     throw std::invalid_argument("VioRunOptions: scale_refit_ratio must be > 1");
   pos(scale_refit_min_motion_m, "scale_refit_min_motion_m");
+  pos(scale_refit_timeout_s, "scale_refit_timeout_s");
+  if (!(scale_refit_fallback_rel_sigma >= 0) || !std::isfinite(scale_refit_fallback_rel_sigma))
+    throw std::invalid_argument("VioRunOptions: scale_refit_fallback_rel_sigma must be >= 0");
   pos(still_velocity_sigma, "still_velocity_sigma");
   pos(still_tilt_sigma, "still_tilt_sigma");
   pos(still_yaw_sigma, "still_yaw_sigma");
@@ -255,6 +261,9 @@ class Vio {
       if (sf.imu_next && screen_.plausible(*sf.imu_next)) next = *sf.imu_next;
       pending_.push_back(PendingPose{vf.stats, next, running_ ? std::optional(camera(ekf_.state(), sf.t_ns)) : std::nullopt});
     }
+    // The camera before this frame's updates (the output's smoothing).
+    const std::optional<eval::Pose> before =
+        running_ && !late ? std::optional(camera(ekf_.state(), sf.t_ns)) : std::nullopt;
     // Those that have arrived by this frame, in order (all of them at once
     // without latency: this frame's own pose).
     if (!late)
@@ -266,7 +275,8 @@ class Vio {
       out.valid = true;
       out.fusing = fusing_;
       out.lambda = ekf_.state().lambda;
-      out.T_w_c = camera(ekf_.state(), sf.t_ns);
+      out.T_w_c_filter = camera(ekf_.state(), sf.t_ns);
+      out.T_w_c = smooth(before, out.T_w_c_filter);
       out.T_w_c_imu_only = camera(imu_only_.state(), sf.t_ns);
     }
     out.filter_us = std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count();
@@ -296,6 +306,29 @@ class Vio {
   double mean_nis() const { return updates_ ? nis_sum_ / static_cast<double>(updates_) : 0.0; }
 
  private:
+  // The published camera: the filter's, plus the corrections of its updates
+  // spread over output_smoothing_s. An update's jump (before -> now) goes
+  // into the offset, which then decays exponentially, so the output is
+  // continuous and converges to the filter's.
+  eval::Pose smooth(const std::optional<eval::Pose>& before, const eval::Pose& now) {
+    if (!(o_.output_smoothing_s > 0)) return now;
+    if (smooth_t_ns_) {
+      const double k = std::exp(-seconds(now.t_ns - *smooth_t_ns_) / o_.output_smoothing_s);
+      off_p_ *= k;
+      off_theta_ *= k;
+    }
+    smooth_t_ns_ = now.t_ns;
+    if (before) {
+      off_p_ += before->p_w_b - now.p_w_b;
+      // q_now Exp(theta') = q_before Exp(theta): the output does not move at the update.
+      off_theta_ = fusion::log_so3(now.q_w_b.conjugate() * before->q_w_b * fusion::exp_so3(off_theta_));
+    } else {
+      off_p_.setZero();
+      off_theta_.setZero();
+    }
+    return eval::Pose{now.t_ns, now.p_w_b + off_p_, (now.q_w_b * fusion::exp_so3(off_theta_)).normalized()};
+  }
+
   // The camera pose of a filter state (the state's own q_i_c estimate).
   eval::Pose camera(const fusion::NominalState& x, int64_t t_ns) const {
     return eval::Pose{t_ns, x.p_w_i + x.q_w_i * o_.ekf.p_i_c, (x.q_w_i * x.q_i_c).normalized()};
@@ -412,6 +445,7 @@ class Vio {
       if (fusing_) ++w_.map_changes;
       map_id_ = st.map_id;
       pause_fusion();
+      refit_since_ns_.reset();
     }
     if (!running_) {
       if (init_tried_still_) try_align(cur, pd.imu_next, now, false);
@@ -419,7 +453,7 @@ class Vio {
     }
     // Decided at the first pose of the map's scale window.
     if (!fusing_ && scale_.empty() && align_.empty())
-      realign_ = seconds(cur.t_ns - last_constrained_ns_) > o_.max_dead_reckoning_s;
+      realign_ = !refit_since_ns_ && seconds(cur.t_ns - last_constrained_ns_) > o_.max_dead_reckoning_s;
     if (!fusing_ && realign_) {
       // The filter has dead-reckoned too long for its velocity to anchor a
       // scale fit (accelerometer bias): align afresh from the VO and the IMU.
@@ -430,8 +464,15 @@ class Vio {
       if (!pd.T_w_c) return;  // the filter started after its frame: no pair
       scale_.push_back(ScalePair{cur, *pd.T_w_c});
       if (fit_scale()) {
+        refit_since_ns_.reset();
         begin_fusion(cur);
         ref_T_w_c_ = pd.T_w_c;  // the fit changed lambda only
+      } else if (refit_since_ns_ && seconds(cur.t_ns - *refit_since_ns_) >= o_.scale_refit_timeout_s) {
+        refit_since_ns_.reset();
+        if (resume_scale()) {
+          begin_fusion(cur);
+          ref_T_w_c_ = pd.T_w_c;
+        }
       }
       return;
     }
@@ -461,6 +502,7 @@ class Vio {
       if (o_.scale_refit_outliers > 0 && gated_run_ >= o_.scale_refit_outliers) {
         ++w_.scale_refits;
         pause_fusion();
+        refit_since_ns_ = cur.t_ns;
       }
     } else {
       if (seconds(cur.t_ns - ref_.t_ns) < o_.absolute_interval_s - 1e-6) return;
@@ -551,6 +593,20 @@ class Vio {
     }
     if (lambda_initial_ == 0) lambda_initial_ = lambda;
     return true;
+  }
+
+  // A refit that timed out: the filter's lambda stands, less certain.
+  bool resume_scale() {
+    ++w_.scale_refit_fallbacks;
+    const fusion::NominalState x = ekf_.state();
+    Matrix25d P = ekf_.covariance();
+    const double var = sq(o_.scale_refit_fallback_rel_sigma * x.lambda);
+    // Raising a diagonal entry keeps P positive definite.
+    P(ErrorIndex::lambda, ErrorIndex::lambda) = std::max(P(ErrorIndex::lambda, ErrorIndex::lambda), var);
+    scale_.clear();
+    if (ekf_.initialize(x, P) == fusion::InitStatus::Ok) return true;
+    ++w_.filter_failures;
+    return false;
   }
 
   // Keeps the scale window from growing without bound while it waits.
@@ -667,6 +723,9 @@ class Vio {
   std::deque<PendingPose> pending_;  // BIT-VO's poses on their way (vo_latency_s)
   int64_t latency_ns_ = 0;
   bool clone_wanted_ = false;  // fusing, but the first clone waits (begin_fusion)
+  std::optional<int64_t> smooth_t_ns_;  // the output's smoothing: last frame, offset (world position, camera rotation)
+  Vector3d off_p_ = Vector3d::Zero(), off_theta_ = Vector3d::Zero();
+  std::optional<int64_t> refit_since_ns_;  // a refit of this map waits since the pose at this time
   int gated_run_ = 0;          // consecutive gated off-scale poses of this map (scale_refit_outliers)
 };
 
@@ -780,6 +839,7 @@ VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::functi
   r.imu_only.reserve(src.size());
   SourceFrame sf;
   TimingMedian filter_us;
+  eval::JitterAccumulator filter_jitter;
   std::optional<int64_t> t0, t1;
   VoFaultInjector vo_faults(o.vo_faults);
   while (src.next(sf)) {
@@ -794,6 +854,7 @@ VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::functi
     if (f.valid) {
       r.bitvio.push_back(f.T_w_c);
       r.imu_only.push_back(f.T_w_c_imu_only);
+      filter_jitter.add(f.T_w_c_filter);
     }
     if (on_frame) on_frame(f);
   }
@@ -835,6 +896,7 @@ VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::functi
     r.bitvio_se3_on_bitvo_frames = score(gt, on_vo, eval::Alignment::SE3);
   }
   r.jitter_bitvio_m = eval::jitter_m(r.bitvio);
+  r.jitter_bitvio_filter_m = filter_jitter.rms_m();
   r.jitter_groundtruth_m = eval::jitter_m(gt);
   r.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
   return r;

@@ -11,6 +11,8 @@
 // scale). Every output trajectory is a CAMERA trajectory T_w_c = T_w_i T_i_c
 // at the frame stamps (eval::Pose fields p_w_b / q_w_b hold the camera's
 // pose), like BIT-VO's T_v_c and the ground truth. Timestamps int64_t ns.
+// BIT-VIO's published pose is the filter's with each update's correction
+// spread over output_smoothing_s (VioFrame::T_w_c_filter is the filter's own).
 //
 // Initialisation (docs/fusion_init.md):
 // - still start: if the IMU is still over the first `still_window_s`, the
@@ -24,7 +26,8 @@
 // A new BIT-VO map (re-initialisation: a new arbitrary scale) stops fusion
 // and refits lambda against the running filter in the same way, unless the
 // filter has dead-reckoned longer than max_dead_reckoning_s: then it is
-// re-initialised by the alignment.
+// re-initialised by the alignment. So does a run of off-scale poses within
+// one map (scale_refit_outliers), without the alignment and with a fallback.
 #pragma once
 
 #include <cstddef>
@@ -96,6 +99,11 @@ struct VioRunOptions {
   double vo_latency_s = 0.0;
   // BIT-VO's covariance is its pixel-noise model (pose_optimizer.hpp); the
   // variance factor applied before fusion (measured on the suite: docs/results.md).
+  // s, >= 0: the published pose (VioFrame::T_w_c, bitvio.tum) takes each
+  // update's correction over this time constant (exponentially), so it has
+  // no jumps; 0: the filter's own pose. The filter itself is untouched. 0.1 s
+  // cut the suite's jitter 30 to 40x at the same ATE (docs/results.md).
+  double output_smoothing_s = 0.1;
   double vo_covariance_scale = 3.0;    // > 0 (relative poses' NEES against the truth is about 3x their dof at 1)
   double still_window_s = 0.3;         // s, > 0: IMU at the start tested for stillness
   double scale_window_s = 0.8;         // s, > 0: VO poses of a map (with the filter running) that fix lambda
@@ -115,12 +123,19 @@ struct VioRunOptions {
   // After scale_refit_outliers such poses in a row, relative mode pauses
   // fusion and fits lambda again, as for a new map, from the poses that
   // follow. 0: never (the EKF's gate bypass, ekf.max_consecutive_outliers,
-  // then comes first). Off by default: on the fault table it cures some
-  // runs and spoils others, where the new fit never succeeds and the filter
-  // dead-reckons or realigns badly (docs/reliability.md); 3 is the value measured.
-  int scale_refit_outliers = 0;          // >= 0
+  // then comes first). A refit that has not succeeded after
+  // scale_refit_timeout_s of the map's poses gives up: fusion resumes with
+  // the lambda the filter had, its 1-sigma widened to at least
+  // scale_refit_fallback_rel_sigma of it. No realignment is tried while a
+  // refit waits. (Without these two rules a refit could strand the filter
+  // or realign it badly: docs/reliability.md.) The fault-free suite has no
+  // such run of poses, so the default changes nothing there; 3 is the
+  // value measured.
+  int scale_refit_outliers = 3;          // >= 0
   double scale_refit_ratio = 1.5;        // > 1
   double scale_refit_min_motion_m = 0.02;  // m, > 0: the filter's camera path between the two poses
+  double scale_refit_timeout_s = 1.0;    // s, > 0: VO time from the pause
+  double scale_refit_fallback_rel_sigma = 0.1;  // >= 0: relative 1-sigma of lambda on resuming
   // Prior 1-sigmas (IMU frame). A still start couples the tilt to the
   // accelerometer bias (vio_run.cpp: still_covariance).
   double still_velocity_sigma = 0.005; // m/s, at rest
@@ -156,6 +171,7 @@ struct VioWarnings {
   size_t vo_rejected = 0;        // other filter refusals (UpdateStatus other than Applied / Outlier)
   size_t map_changes = 0;        // BIT-VO re-initialisations: fusion paused and lambda refitted
   size_t scale_refits = 0;       // runs of scale_refit_outliers gated off-scale poses in one map: fusion paused and lambda refitted
+  size_t scale_refit_fallbacks = 0;  // refits that timed out: fusion resumed with the previous lambda, widened
   size_t filter_failures = 0;    // IMU steps the filter refused (NumericalFailure)
   size_t frames_out_of_order = 0;  // frames stamped not after the previous one: not filtered, no output pose
   size_t total() const;
@@ -169,7 +185,8 @@ struct VioFrame {
   VoFault vo_fault = VoFault::None;  // what vo_faults did to this frame's pose
   bool valid = false;              // the filter is running (T_w_c, T_w_c_imu_only set)
   bool fusing = false;             // lambda is known for the current map
-  eval::Pose T_w_c;                // BIT-VIO's camera pose
+  eval::Pose T_w_c;                // BIT-VIO's camera pose, as published (VioRunOptions::output_smoothing_s)
+  eval::Pose T_w_c_filter;         // the filter's own camera pose at this frame (after its updates)
   eval::Pose T_w_c_imu_only;       // the IMU-only twin's
   bool updated = false;            // a pose was fused at this frame
   std::optional<fusion::UpdateStatus> update;  // of the attempt at this frame, if any
@@ -204,7 +221,8 @@ struct VioRunResult {
   // the sequence than the filter.
   std::optional<eval::EvalResult> bitvio_se3_on_bitvo_frames;
   double jitter_bitvo_m = 0;           // of the Sim(3)-aligned BIT-VO trajectory
-  double jitter_bitvio_m = 0;
+  double jitter_bitvio_m = 0;          // of the published trajectory (bitvio)
+  double jitter_bitvio_filter_m = 0;   // of the filter's own poses (VioFrame::T_w_c_filter)
   double jitter_groundtruth_m = 0;     // the true motion's own second difference (the floor)
   double median_filter_us = 0;         // per frame
   double pipeline_s = 0;               // host time in front end + BIT-VO + filter (source excluded)
