@@ -483,7 +483,7 @@ void add_run_options(CLI::App* c, RunArgs& a) {
   c->add_option("--scale-window", a.scale_window,
                 "s of BIT-VO poses (of each map) that fix the scale before fusion (default " + std::to_string(a.scale_window) + ")");
   c->add_option("--scale-refit", a.scale_refit,
-                "consecutive off-scale gated poses of one map after which the scale is fitted again (3 measured); "
+                "consecutive off-scale gated poses of one map after which the scale is fitted again; "
                 "0: never (default " +
                     std::to_string(a.scale_refit) + ")");
   c->add_option("--smoothing", a.output_smoothing,
