@@ -256,14 +256,15 @@ class Vio {
 
     VioFrame out;
     out.vo = vf;
+    // The filter's camera at this frame before its updates: the pose's pair
+    // for the scale fit, and the output's smoothing.
+    const std::optional<eval::Pose> before =
+        running_ && !late ? std::optional(camera(ekf_.state(), sf.t_ns)) : std::nullopt;
     if (vf.stats.pose_valid && !late) {
       std::optional<fusion::ImuSample> next;
       if (sf.imu_next && screen_.plausible(*sf.imu_next)) next = *sf.imu_next;
-      pending_.push_back(PendingPose{vf.stats, next, running_ ? std::optional(camera(ekf_.state(), sf.t_ns)) : std::nullopt});
+      pending_.push_back(PendingPose{vf.stats, next, before});
     }
-    // The camera before this frame's updates (the output's smoothing).
-    const std::optional<eval::Pose> before =
-        running_ && !late ? std::optional(camera(ekf_.state(), sf.t_ns)) : std::nullopt;
     // Those that have arrived by this frame, in order (all of them at once
     // without latency: this frame's own pose).
     if (!late)

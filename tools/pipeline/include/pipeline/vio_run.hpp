@@ -97,13 +97,13 @@ struct VioRunOptions {
   // map's first clone must follow the drop of the last one). The poses still
   // on their way when the sequence ends are fused after its last frame.
   double vo_latency_s = 0.0;
-  // BIT-VO's covariance is its pixel-noise model (pose_optimizer.hpp); the
-  // variance factor applied before fusion (measured on the suite: docs/results.md).
   // s, >= 0: the published pose (VioFrame::T_w_c, bitvio.tum) takes each
   // update's correction over this time constant (exponentially), so it has
   // no jumps; 0: the filter's own pose. The filter itself is untouched. 0.1 s
-  // cut the suite's jitter 30 to 40x at the same ATE (docs/results.md).
+  // cut the suite's jitter about 40x at the same ATE (docs/results.md).
   double output_smoothing_s = 0.1;
+  // BIT-VO's covariance is its pixel-noise model (pose_optimizer.hpp); the
+  // variance factor applied before fusion (measured on the suite: docs/results.md).
   double vo_covariance_scale = 3.0;    // > 0 (relative poses' NEES against the truth is about 3x their dof at 1)
   double still_window_s = 0.3;         // s, > 0: IMU at the start tested for stillness
   double scale_window_s = 0.8;         // s, > 0: VO poses of a map (with the filter running) that fix lambda
