@@ -9,7 +9,9 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <optional>
 #include <random>
+#include <utility>
 #include <vector>
 
 #include "fusion/ekf.hpp"
@@ -332,6 +334,78 @@ TEST_CASE("attitude from gravity recovers roll and pitch while still", "[fusion]
   REQUIRE(fusion::attitude_from_gravity({}, g).status == fusion::AlignStatus::NoSamples);
   moving[3].gyro.x() = std::nan("");
   REQUIRE(fusion::attitude_from_gravity(moving, g).status == fusion::AlignStatus::NonFinite);
+}
+
+// A record at 400 Hz, still for rest_s (at the datasheet noise times
+// noise_gain), then a specific-force ramp of peak a_peak along body x and a
+// rate ramp of peak w_peak about body z, each a smootherstep over 0.6 s as
+// the simulator's starts.
+static std::vector<fusion::ImuSample> onset_record(double rest_s, double a_peak, double w_peak, double noise_gain,
+                                                   uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> n01;
+  const fusion::ImuNoiseParams noise;
+  const double dt = 1.0 / 400.0;
+  std::vector<fusion::ImuSample> out;
+  for (int k = 0; k < 1200; ++k) {
+    const double t = k * dt;
+    const double x = std::clamp((t - rest_s) / 0.6, 0.0, 1.0);
+    const double ramp = 30 * x * x * (1 - x) * (1 - x);  // smootherstep's slope, 1.875 at its peak
+    fusion::ImuSample s;
+    s.t_ns = k * 2500000LL;
+    s.acc = Vector3d(0.1, -0.2, 9.81) + Vector3d(a_peak * ramp / 1.875, 0, 0);
+    s.gyro = Vector3d(0.002, -0.001, w_peak * ramp / 1.875);
+    for (int i = 0; i < 3; ++i) {
+      s.acc[i] += noise_gain * noise.acc_noise_density / std::sqrt(dt) * n01(rng);
+      s.gyro[i] += noise_gain * noise.gyro_noise_density / std::sqrt(dt) * n01(rng);
+    }
+    out.push_back(s);
+  }
+  return out;
+}
+
+// The first sample count from 0.3 s on at which motion_onset fires, as the
+// pipeline calls it (once per new sample), and the onset index it returns.
+static std::optional<std::pair<size_t, size_t>> first_onset(const std::vector<fusion::ImuSample>& rec) {
+  for (size_t n = 121; n <= rec.size(); ++n) {
+    const std::vector<fusion::ImuSample> head(rec.begin(), rec.begin() + static_cast<std::ptrdiff_t>(n));
+    if (const std::optional<size_t> r = fusion::motion_onset(head, fusion::ImuNoiseParams{}, 0.05, 5.0))
+      return std::make_pair(n, *r);
+  }
+  return std::nullopt;
+}
+
+TEST_CASE("motion onset: found within 60 ms of a smooth start, never while still", "[fusion]") {
+  const double t_onset = 1.0;
+  const auto sample_at = [](double t) { return static_cast<size_t>(std::lround(t * 400)); };
+  for (uint64_t seed = 1; seed <= 3; ++seed) {
+    INFO("seed " << seed);
+    // Still for the whole 3 s (at the datasheet noise, and with 20x of it as a
+    // vibrating platform): no onset in ~1,000 calls of 6 axes each.
+    REQUIRE_FALSE(first_onset(onset_record(10.0, 0, 0, 1.0, seed)));
+    REQUIRE_FALSE(first_onset(onset_record(10.0, 0, 0, 20.0, seed)));
+    // A forward push of 1.5 m/s^2 peak, or a turn of 0.5 rad/s peak, alone.
+    for (const auto& [a, w] : {std::pair{1.5, 0.0}, std::pair{0.0, 0.5}}) {
+      INFO("a_peak " << a << ", w_peak " << w);
+      const auto hit = first_onset(onset_record(t_onset, a, w, 1.0, seed));
+      REQUIRE(hit);
+      // Fired after the onset, within 60 ms of it, with the span that shows it.
+      CHECK(hit->first > sample_at(t_onset));
+      CHECK(hit->first <= sample_at(t_onset + 0.06));
+      CHECK(hit->second == hit->first - 20);  // the 0.05 s span at 400 Hz
+    }
+    // Vibration raises the threshold (the spread is measured): 20x the noise
+    // hides the gentle start for longer, but a 1.5 m/s^2 push still shows.
+    const auto vib = first_onset(onset_record(t_onset, 1.5, 0, 20.0, seed));
+    REQUIRE(vib);
+    CHECK(vib->first > sample_at(t_onset + 0.06));
+    CHECK(vib->first < sample_at(t_onset + 0.3));
+  }
+  // Too few samples on either side of the span (a push from 0.3 s).
+  const std::vector<fusion::ImuSample> rec = onset_record(0.3, 1.5, 0, 1.0, 1);
+  REQUIRE_FALSE(fusion::motion_onset({rec.begin(), rec.begin() + 3}, fusion::ImuNoiseParams{}, 0.05, 5.0));
+  REQUIRE_FALSE(fusion::motion_onset({rec.begin(), rec.begin() + 21}, fusion::ImuNoiseParams{}, 0.05, 5.0));
+  REQUIRE(fusion::motion_onset({rec.begin(), rec.begin() + 200}, fusion::ImuNoiseParams{}, 0.05, 5.0));
 }
 
 TEST_CASE("delayed and out-of-order poses give the in-order result", "[fusion]") {

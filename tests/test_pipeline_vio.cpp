@@ -242,6 +242,55 @@ TEST_CASE("BIT-VIO: a sequence that starts moving never starts the filter on a w
   CHECK(all_finite(r.bitvio));
 }
 
+TEST_CASE("BIT-VIO: a still start averages the IMU until the motion begins", "[pipeline][vio]") {
+  // Every suite entry rests for 0.5 s, then ramps up smoothly. The filter
+  // starts on the first 0.3 s (so the published poses begin there, as with
+  // a fixed window), then restarts from the whole rest before the ramp: the
+  // window ends still_guard_s (0.1 s) before the span where the motion
+  // shows, so between 0.3 and 0.5 s from the first sample. A fixed window
+  // (still_max_window_s = still_window_s) stays at 0.3 s.
+  pipeline::VioRunOptions fixed;
+  fixed.still_max_window_s = fixed.still_window_s;
+  const pipeline::VioRunResult a = run("C", 1.5), f = run("C", 1.5, fixed);
+  REQUIRE(a.init == pipeline::VioInit::Still);
+  REQUIRE(f.init == pipeline::VioInit::Still);
+  INFO("still window " << a.still_window_s << " s, fixed " << f.still_window_s << " s");
+  CHECK(a.still_window_s > 0.35);
+  CHECK(a.still_window_s < 0.5 - 0.05);
+  CHECK(f.still_window_s == Approx(0.3).margin(0.0026));  // within a 400 Hz sample
+  CHECK(a.filter_start_s == Approx(f.filter_start_s));
+  // One published pose per frame from the first start, in both.
+  REQUIRE(!a.bitvio.empty());
+  CHECK(a.bitvio.size() == f.bitvio.size());
+  CHECK(a.bitvio.front().t_ns == f.bitvio.front().t_ns);
+  CHECK(all_finite(a.bitvio));
+  // The restart moves the resting pose by less than a millimetre.
+  for (size_t k = 0; k < a.bitvio.size() && a.bitvio[k].t_ns < 500000000; ++k)
+    CHECK((a.bitvio[k].p_w_b - a.bitvio.front().p_w_b).norm() < 1e-3);
+  // A still period longer than still_max_window_s ends the window there.
+  pipeline::VioRunOptions capped;
+  capped.still_max_window_s = 0.35;
+  CHECK(run("C", 1.5, capped).still_window_s == Approx(0.35).margin(0.0026));
+  // What the longer average buys: the gyro bias and tilt errors fall as
+  // 1 / sqrt(window), and dead reckoning's error with them. Over the whole
+  // of C (IMU seed 1) IMU-only measured 1.5 cm against 3.3 cm with the fixed
+  // window; on IMU seed 2 every suite entry improved too (docs/results.md).
+  const pipeline::VioRunResult la = run("C"), lf = run("C", 0, fixed);
+  REQUIRE(la.imu_only_se3.has_value());
+  REQUIRE(lf.imu_only_se3.has_value());
+  INFO("IMU-only " << la.imu_only_se3->ate_trans_m.rmse << " m, fixed window " << lf.imu_only_se3->ate_trans_m.rmse << " m");
+  CHECK(la.imu_only_se3->ate_trans_m.rmse < 0.7 * lf.imu_only_se3->ate_trans_m.rmse);
+  pipeline::VioRunOptions bad;
+  bad.still_max_window_s = 0.2;
+  CHECK_THROWS_WITH(bad.validate(), Catch::Contains("still_max_window_s"));
+  bad = pipeline::VioRunOptions{};
+  bad.still_guard_s = -1;
+  CHECK_THROWS_WITH(bad.validate(), Catch::Contains("still_guard_s"));
+  bad = pipeline::VioRunOptions{};
+  bad.still_onset_sigmas = 0;
+  CHECK_THROWS_WITH(bad.validate(), Catch::Contains("still_onset_sigmas"));
+}
+
 TEST_CASE("BIT-VIO: a source without an IMU is refused by name", "[pipeline][vio]") {
   class NoImu final : public pipeline::FrameSource {
    public:

@@ -757,4 +757,34 @@ GravityAlignment attitude_from_gravity(const std::vector<ImuSample>& samples, co
   return out;
 }
 
+std::optional<size_t> motion_onset(const std::vector<ImuSample>& samples, const ImuNoiseParams& noise, double span_s,
+                                   double sigmas) {
+  if (samples.size() < 4) return std::nullopt;
+  const int64_t t_last = samples.back().t_ns;
+  const auto span_ns = static_cast<int64_t>(span_s * 1e9);
+  size_t r = samples.size();
+  while (r > 0 && t_last - samples[r - 1].t_ns < span_ns) --r;
+  const size_t n_old = r, n_new = samples.size() - r;
+  if (n_old < 2 || n_new < 2) return std::nullopt;
+  // Means and spreads of [acc, gyro] before the span, and the span's means.
+  auto reading = [](const ImuSample& s) { return (Vector6d() << s.acc, s.gyro).finished(); };
+  Vector6d mean_old = Vector6d::Zero(), mean_new = Vector6d::Zero(), var_old = Vector6d::Zero();
+  for (size_t k = 0; k < r; ++k) mean_old += reading(samples[k]);
+  mean_old /= static_cast<double>(n_old);
+  for (size_t k = 0; k < r; ++k) var_old += (reading(samples[k]) - mean_old).cwiseAbs2();
+  var_old /= static_cast<double>(n_old - 1);
+  for (size_t k = r; k < samples.size(); ++k) mean_new += reading(samples[k]);
+  mean_new /= static_cast<double>(n_new);
+  // The datasheet's per-sample std at the record's mean rate.
+  const double dt = 1e-9 * static_cast<double>(t_last - samples.front().t_ns) / static_cast<double>(samples.size() - 1);
+  if (!(dt > 0)) return std::nullopt;
+  const double floor_acc = noise.acc_noise_density / std::sqrt(dt), floor_gyro = noise.gyro_noise_density / std::sqrt(dt);
+  const double se = std::sqrt(1.0 / static_cast<double>(n_old) + 1.0 / static_cast<double>(n_new));
+  for (int i = 0; i < 6; ++i) {
+    const double sd = std::max(std::sqrt(var_old[i]), i < 3 ? floor_acc : floor_gyro);
+    if (!(std::abs(mean_new[i] - mean_old[i]) <= sigmas * sd * se)) return r;
+  }
+  return std::nullopt;
+}
+
 }  // namespace fusion

@@ -275,6 +275,7 @@ Json sequence_json(const std::string& name, const pipeline::VioRunResult& r, con
   vio.set("mean_nis", r.mean_nis);
   vio.set("init", pipeline::to_string(r.init));
   vio.set("filter_start_s", r.filter_start_s);
+  vio.set("still_window_s", r.still_window_s);
   vio.set("fusion_start_s", r.fusion_start_s);
   vio.set("lambda_initial", r.lambda_initial);
   vio.set("lambda_final", r.lambda_final);
@@ -495,6 +496,9 @@ void add_run_options(CLI::App* c, RunArgs& a) {
   c->add_option("--scale-refit-timeout", a.scale_refit_timeout,
                 "s of BIT-VO poses a scale refit may take before fusion resumes with the previous, widened scale "
                 "(default " + std::to_string(a.scale_refit_timeout) + ")");
+  c->add_option("--still-max-window", a.still_max_window,
+                "s: a still start averages the IMU until the motion begins, at most this long; 0.3: a fixed "
+                "0.3 s window (default " + std::to_string(a.still_max_window) + ")");
   c->add_option("--noise", a.noise, "emulator noise: off | device (default off)");
   c->add_flag("--no-progress", a.no_progress, "no progress bar");
   c->add_flag("--no-plots", a.no_plots, "no PNG plots (no gnuplot needed)");
@@ -548,6 +552,7 @@ int cmd_run(const RunArgs& a) {
   o.scale_refit_timeout_s = a.scale_refit_timeout;
   o.scale_refit_ratio = a.scale_refit_ratio;
   o.output_smoothing_s = a.output_smoothing;
+  o.still_max_window_s = a.still_max_window;
   o.keep_series = !a.out.empty() && !a.no_plots;  // only the plots draw them
   pipeline::SourceFaultOptions source_faults;
   make_faults(a.faults, &source_faults, &o.vo_faults);

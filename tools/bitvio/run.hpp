@@ -50,6 +50,7 @@ struct RunArgs {
   double scale_refit_timeout = pipeline_defaults().scale_refit_timeout_s;   // s
   double scale_refit_ratio = pipeline_defaults().scale_refit_ratio;         // > 1
   double output_smoothing = pipeline_defaults().output_smoothing_s;         // s
+  double still_max_window = pipeline_defaults().still_max_window_s;         // s
   bool no_progress = false, json = false, no_plots = false;
   SimArgs sim;
   FaultArgs faults;

@@ -55,6 +55,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <deque>
+#include <optional>
 #include <vector>
 
 namespace fusion {
@@ -360,5 +361,16 @@ struct GravityAlignment {
 // spread (RMS about its mean) > gyro_tolerance [rad/s].
 GravityAlignment attitude_from_gravity(const std::vector<ImuSample>& samples, const Eigen::Vector3d& gravity_w,
                                        double acc_tolerance = 0.3, double gyro_tolerance = 0.05);
+
+// Motion onset at the end of a record that starts still, for a still start
+// that averages as long as the IMU stays still. The last `span_s` of the
+// samples are compared with all the samples before them: if, on any axis,
+// the mean accelerometer or gyro reading of the span departs from theirs by
+// more than `sigmas` standard errors, the index of the span's first sample
+// is returned. The per-sample spread is the earlier samples' own (vibration
+// counts), floored at the noise densities of `noise`. nullopt: no onset, or
+// fewer than 2 samples on either side. Call it as each sample arrives.
+std::optional<size_t> motion_onset(const std::vector<ImuSample>& samples, const ImuNoiseParams& noise, double span_s,
+                                   double sigmas);
 
 }  // namespace fusion

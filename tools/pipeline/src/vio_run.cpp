@@ -81,6 +81,11 @@ void VioRunOptions::validate() const {
   if (!(output_smoothing_s >= 0) || !std::isfinite(output_smoothing_s))
     throw std::invalid_argument("VioRunOptions: output_smoothing_s must be >= 0");
   pos(still_window_s, "still_window_s");
+  if (!(still_max_window_s >= still_window_s) || !std::isfinite(still_max_window_s))
+    throw std::invalid_argument("VioRunOptions: still_max_window_s must be >= still_window_s");
+  pos(still_onset_s, "still_onset_s");
+  pos(still_onset_sigmas, "still_onset_sigmas");
+  nonneg(still_guard_s, "still_guard_s");
   pos(scale_window_s, "scale_window_s");
   pos(min_scale_motion_m, "min_scale_motion_m");
   pos(max_dead_reckoning_s, "max_dead_reckoning_s");
@@ -298,6 +303,7 @@ class Vio {
   VioInit init() const { return init_; }
   const VioWarnings& warnings() const { return w_; }
   double filter_start_s() const { return filter_start_s_; }
+  double still_window_s() const { return still_window_s_; }
   double fusion_start_s() const { return fusion_start_s_; }
   double lambda_initial() const { return lambda_initial_; }
   double lambda() const { return ekf_.state().lambda; }
@@ -347,23 +353,67 @@ class Vio {
     while (!recent_.empty() && s.t_ns - recent_.front().t_ns > keep) recent_.pop_front();
     if (running_) {
       propagate(s);
+      if (still_min_ > 0) extend_still(s);
       return;
     }
     if (init_tried_still_) return;  // waiting for the visual-inertial alignment
     still_.push_back(s);
     if (seconds(s.t_ns - still_.front().t_ns) < o_.still_window_s) return;
-    init_tried_still_ = true;
-    const int64_t still_t0 = still_.front().t_ns, still_t1 = still_.back().t_ns;
+    // The shortest window decides whether this is a still start at all; the
+    // filter starts on it at once, so the published poses begin there.
     const fusion::GravityAlignment g = fusion::attitude_from_gravity(still_, o_.ekf.gravity_w);
+    if (g.status != fusion::AlignStatus::Ok) {
+      init_tried_still_ = true;
+      still_.clear();
+      return;
+    }
+    still_min_ = still_.size();
+    start_still(g, false);
+    propagate(s);  // primes the filters with the rates at their start
+    extend_still(s);
+  }
+
+  // The still window grows while the IMU stays still. At a motion onset (or
+  // still_max_window_s) the filters restart from the whole window's estimate
+  // at its last sample and re-integrate the samples after it: the start's
+  // pose and velocity are unchanged (at rest), its tilt and gyro bias better.
+  void extend_still(const fusion::ImuSample& s) {
+    if (s.t_ns != still_.back().t_ns) still_.push_back(s);
+    size_t end = still_.size();  // the window is still_[0, end)
+    if (seconds(s.t_ns - still_.front().t_ns) < o_.still_max_window_s) {
+      const std::optional<size_t> onset = fusion::motion_onset(still_, o_.ekf.imu, o_.still_onset_s, o_.still_onset_sigmas);
+      if (!onset) return;
+      const int64_t t_end = still_[*onset].t_ns - static_cast<int64_t>(o_.still_guard_s * 1e9);
+      end = *onset;
+      while (end > still_min_ && still_[end - 1].t_ns > t_end) --end;
+    }
+    init_tried_still_ = true;
+    std::vector<fusion::ImuSample> later(still_.begin() + static_cast<std::ptrdiff_t>(end), still_.end());
+    still_.resize(end);
+    const fusion::GravityAlignment g = fusion::attitude_from_gravity(still_, o_.ekf.gravity_w);
+    // A longer window that fails the test the shortest one passed: keep the start.
+    if (end > still_min_ && g.status == fusion::AlignStatus::Ok) {
+      pause_fusion();  // nothing can have been fused from rest, but no pair may straddle the restart
+      start_still(g, true);
+      propagate(still_.back());
+      for (const fusion::ImuSample& l : later) propagate(l);
+    }
     still_.clear();
-    if (g.status != fusion::AlignStatus::Ok) return;
+    still_.shrink_to_fit();
+    still_min_ = 0;
+  }
+
+  // Starts (or, refining, restarts) both filters at the last sample of still_.
+  void start_still(const fusion::GravityAlignment& g, bool refining) {
     fusion::NominalState x;
-    x.t_ns = s.t_ns;
+    x.t_ns = still_.back().t_ns;
     x.q_w_i = g.q_w_i;
     x.b_g = g.b_g;
     x.q_i_c = q_i_c_;
-    start(x, still_covariance(g, seconds(still_t1 - still_t0)), VioInit::Still);
-    propagate(s);  // primes the filters with the rates at their start
+    const double first_start_s = filter_start_s_;
+    still_window_s_ = seconds(still_.back().t_ns - still_.front().t_ns);
+    start(x, still_covariance(g, still_window_s_), VioInit::Still);
+    if (refining) filter_start_s_ = first_start_s;  // the published poses began at the first start
   }
 
   static double sq(double v) { return v * v; }
@@ -708,6 +758,8 @@ class Vio {
   VioInit init_ = VioInit::None;
   std::optional<int64_t> t_first_, last_frame_ns_;
   std::vector<fusion::ImuSample> still_;
+  size_t still_min_ = 0;  // samples of the shortest still window while it grows (0: not growing)
+  double still_window_s_ = 0;  // s, the still start's window (the refined one if it grew)
   std::deque<fusion::ImuSample> recent_;
   std::vector<fusion::VisualPose> align_;
   std::deque<ScalePair> scale_;
@@ -863,6 +915,7 @@ VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::functi
   r.vo = vo.take_result();
   r.init = vio.init();
   r.filter_start_s = vio.filter_start_s();
+  r.still_window_s = vio.still_window_s();
   r.fusion_start_s = vio.fusion_start_s();
   r.lambda_initial = vio.lambda_initial();
   r.lambda_final = vio.lambda();

@@ -17,7 +17,8 @@
 // Initialisation (docs/fusion_init.md):
 // - still start: if the IMU is still over the first `still_window_s`, the
 //   filter starts at rest with attitude from gravity and the gyro bias from
-//   the mean rate; it dead-reckons until BIT-VO's first map has covered
+//   the mean rate over all the still samples (up to the motion onset or
+//   `still_max_window_s`); it dead-reckons until BIT-VO's first map has covered
 //   `scale_window_s` and `min_scale_motion_m`, then lambda is fitted to the
 //   VO's camera displacements against the filter's (least squares) and
 //   fusion starts;
@@ -103,9 +104,23 @@ struct VioRunOptions {
   // cut the suite's jitter about 40x at the same ATE (docs/results.md).
   double output_smoothing_s = 0.1;
   // BIT-VO's covariance is its pixel-noise model (pose_optimizer.hpp); the
-  // variance factor applied before fusion (measured on the suite: docs/results.md).
-  double vo_covariance_scale = 3.0;    // > 0 (relative poses' NEES against the truth is about 3x their dof at 1)
+  // variance factor applied before fusion. Relative poses' NEES against the
+  // truth is about 3x their dof at 1; 4 gave the lowest ATE on the suite and
+  // under its faults (factors 3 to 8 measured: docs/results.md).
+  double vo_covariance_scale = 4.0;    // > 0
   double still_window_s = 0.3;         // s, > 0: IMU at the start tested for stillness
+  // A still start then keeps averaging while the IMU stays still: its gyro
+  // bias and tilt errors fall as 1 / sqrt(window). It ends at a motion onset
+  // (fusion::motion_onset over the last still_onset_s, at still_onset_sigmas
+  // standard errors), less still_guard_s before it (motion is under way
+  // before it shows), or at still_max_window_s. The filter starts on the
+  // shortest window and restarts from the whole one at its last sample (the
+  // published poses begin at the first start). still_max_window_s =
+  // still_window_s: a fixed window.
+  double still_max_window_s = 2.0;     // s, >= still_window_s
+  double still_onset_s = 0.05;         // s, > 0
+  double still_onset_sigmas = 5.0;     // > 0
+  double still_guard_s = 0.1;          // s, >= 0
   double scale_window_s = 0.8;         // s, > 0: VO poses of a map (with the filter running) that fix lambda
   double min_scale_motion_m = 0.1;     // m, > 0: camera path the filter must see over that window
   // A map whose first poses come more than this long after the filter was
@@ -201,6 +216,7 @@ struct VioRunResult {
   eval::Trajectory bitvio, imu_only;   // camera poses T_w_c at every frame from the filter's start
   VioInit init = VioInit::None;
   double filter_start_s = -1;          // s from the first frame: the filter starts
+  double still_window_s = 0;           // s, the IMU averaged by a still start (0: none)
   double fusion_start_s = -1;          // s from the first frame: the first fused pose
   double lambda_initial = 0, lambda_final = 0;  // vision units per metre
   std::optional<fusion::ViAlignStatus> align_status;  // of the last visual-inertial alignment tried
