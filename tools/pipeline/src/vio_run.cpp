@@ -368,7 +368,7 @@ class Vio {
       return;
     }
     still_min_ = still_.size();
-    start_still(g, false);
+    start_still(g);
     propagate(s);  // primes the filters with the rates at their start
     extend_still(s);
   }
@@ -394,7 +394,7 @@ class Vio {
     // A longer window that fails the test the shortest one passed: keep the start.
     if (end > still_min_ && g.status == fusion::AlignStatus::Ok) {
       pause_fusion();  // nothing can have been fused from rest, but no pair may straddle the restart
-      start_still(g, true);
+      start_still(g);
       propagate(still_.back());
       for (const fusion::ImuSample& l : later) propagate(l);
     }
@@ -404,16 +404,14 @@ class Vio {
   }
 
   // Starts (or, refining, restarts) both filters at the last sample of still_.
-  void start_still(const fusion::GravityAlignment& g, bool refining) {
+  void start_still(const fusion::GravityAlignment& g) {
     fusion::NominalState x;
     x.t_ns = still_.back().t_ns;
     x.q_w_i = g.q_w_i;
     x.b_g = g.b_g;
     x.q_i_c = q_i_c_;
-    const double first_start_s = filter_start_s_;
     still_window_s_ = seconds(still_.back().t_ns - still_.front().t_ns);
     start(x, still_covariance(g, still_window_s_), VioInit::Still);
-    if (refining) filter_start_s_ = first_start_s;  // the published poses began at the first start
   }
 
   static double sq(double v) { return v * v; }
@@ -467,7 +465,8 @@ class Vio {
     running_ = true;
     init_ = how;
     last_constrained_ns_ = x.t_ns;
-    filter_start_s_ = seconds(x.t_ns - *t_first_);
+    // A still start's restart keeps it: the published poses began at the first.
+    if (filter_start_s_ < 0) filter_start_s_ = seconds(x.t_ns - *t_first_);
   }
 
   // Brings both filters to the frame's stamp, interpolating the rates
