@@ -23,16 +23,16 @@ done
 SEQS="A B C D E F G H"
 
 # name | bound on the worst SE(3) ATE, % of the path (the worst measured,
-# rounded up to 0.5 %; docs/reliability.md) | bitvio run options
+# rounded up to 0.5 %, at least 1.5 %; docs/reliability.md) | bitvio run options
 FAULTS=(
   "none|1.5|"
-  "drop 10 %|3.5|--drop-frames 0.1"
+  "drop 10 %|3.0|--drop-frames 0.1"
   "bursts|2.5|--frame-burst 2:30:1"
   "IMU gaps|1.5|--imu-gap 2:0.1:1"
   "IMU spikes|1.5|--imu-spikes 0.01"
   "stamp jitter|2.0|--frame-jitter-us 300 --imu-jitter-us 200"
   "reordering|2.5|--frame-reorder 0.02 --imu-reorder 0.02"
-  "VO blackout|2.0|--vo-blackout 3:1"
+  "VO blackout|1.5|--vo-blackout 3:1"
   "VO outliers|1.5|--vo-outliers 0.05"
   "VO scale step|3.5|--vo-scale-step 3:0.4"
   "VO scale step, no refit|3.5|--vo-scale-step 3:0.4 --scale-refit 0"

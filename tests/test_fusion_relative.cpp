@@ -475,6 +475,42 @@ TEST_CASE("relative pose covariance equals the numerically differentiated compos
   }
 }
 
+TEST_CASE("relative pose: a scale error along the translation adds its sample covariance", "[fusion][relative]") {
+  // Independent: z_p = (1 + s) p + e with s ~ N(0, sigma^2) and e ~ N(0, S_p)
+  // drawn many times; the sample covariance of z_p must match S_z after
+  // add_scale_noise, and the rotation rows and columns must be untouched.
+  std::mt19937_64 rng(43);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  const Vector3d p(0.3, -0.1, 0.05);
+  Matrix6d A = Matrix6d::Random();
+  const Matrix6d S = 1e-4 * (A * A.transpose() + 0.1 * Matrix6d::Identity());
+  const double sigma = 0.05;
+  Matrix6d S_z = S;
+  fusion::add_scale_noise(p, sigma, &S_z);
+  const Matrix3d L = S.topLeftCorner<3, 3>().llt().matrixL();
+  const int n = 400000;
+  Matrix3d C = Matrix3d::Zero();
+  for (int i = 0; i < n; ++i) {
+    const Vector3d d = sigma * n01(rng) * p + L * Vector3d(n01(rng), n01(rng), n01(rng));
+    C += d * d.transpose();
+  }
+  C /= n;
+  // Sampling error of a covariance entry: about sqrt(2 / n) of its scale, 0.2 %.
+  const Matrix3d expect = S_z.topLeftCorner<3, 3>();
+  INFO("sample\n" << C << "\nadd_scale_noise\n" << expect);
+  REQUIRE((C - expect).cwiseAbs().maxCoeff() < 0.02 * expect.diagonal().maxCoeff());
+  // The added part is rank one along p, and nothing else changes.
+  REQUIRE((S_z - S).block<3, 3>(0, 3).cwiseAbs().maxCoeff() == 0.0);
+  REQUIRE((S_z - S).block<3, 3>(3, 0).cwiseAbs().maxCoeff() == 0.0);
+  REQUIRE((S_z - S).bottomRightCorner<3, 3>().cwiseAbs().maxCoeff() == 0.0);
+  REQUIRE(((S_z - S).topLeftCorner<3, 3>() * p.unitOrthogonal()).norm() < 1e-15);
+  REQUIRE(p.dot((S_z - S).topLeftCorner<3, 3>() * p) == Approx(sigma * sigma * p.squaredNorm() * p.squaredNorm()));
+  // sigma 0 leaves the covariance as it was.
+  Matrix6d S0 = S;
+  fusion::add_scale_noise(p, 0.0, &S0);
+  REQUIRE(S0 == S);
+}
+
 // ---------------------------------------------------------------------------
 // Delayed relative poses (Ekf::clone_pose(t), Ekf::update_relative(t, ...)).
 

@@ -114,8 +114,8 @@ TEST_CASE("BIT-VIO on suite F: metric, below BIT-VO, and far smoother", "[pipeli
   REQUIRE(r.bitvio_se3_on_bitvo_frames.has_value());
   CHECK(r.bitvio_se3_on_bitvo_frames->pairs == r.vo.estimate.size());
   CHECK(r.bitvio_se3_on_bitvo_frames->ate_trans_m.rmse < r.vo.ate_sim3->ate_trans_m.rmse);
-  // The issue's target is 1 % of the path (SE(3)); measured 1.5 % on F: open, docs/results.md.
-  CHECK(r.bitvio_se3->ate_trans_m.rmse <= 0.02 * L);
+  // The issue's target: 1 % of the path (SE(3)); measured 0.53 % on F (docs/results.md).
+  CHECK(r.bitvio_se3->ate_trans_m.rmse <= 0.01 * L);
   CHECK(r.jitter_bitvio_m * 5 <= r.jitter_bitvo_m);
   CHECK(r.updates >= 10);
   CHECK(r.mean_nis > 1.0);
@@ -280,6 +280,11 @@ TEST_CASE("BIT-VIO: a still start averages the IMU until the motion begins", "[p
   REQUIRE(lf.imu_only_se3.has_value());
   INFO("IMU-only " << la.imu_only_se3->ate_trans_m.rmse << " m, fixed window " << lf.imu_only_se3->ate_trans_m.rmse << " m");
   CHECK(la.imu_only_se3->ate_trans_m.rmse < 0.7 * lf.imu_only_se3->ate_trans_m.rmse);
+  // BIT-VIO over C: 0.98 % of the path measured (1.09 % without the relative
+  // scale sigma); the bound leaves room for the sanitizer build, whose
+  // slower bundle adjustment can stop at its time budget.
+  REQUIRE(la.bitvio_se3.has_value());
+  CHECK(la.bitvio_se3->ate_trans_m.rmse <= 0.0125 * la.vo.path_length_m);
   pipeline::VioRunOptions bad;
   bad.still_max_window_s = 0.2;
   CHECK_THROWS_WITH(bad.validate(), Catch::Contains("still_max_window_s"));
@@ -289,6 +294,9 @@ TEST_CASE("BIT-VIO: a still start averages the IMU until the motion begins", "[p
   bad = pipeline::VioRunOptions{};
   bad.still_onset_sigmas = 0;
   CHECK_THROWS_WITH(bad.validate(), Catch::Contains("still_onset_sigmas"));
+  bad = pipeline::VioRunOptions{};
+  bad.relative_scale_sigma = -0.1;
+  CHECK_THROWS_WITH(bad.validate(), Catch::Contains("relative_scale_sigma"));
 }
 
 TEST_CASE("BIT-VIO: a source without an IMU is refused by name", "[pipeline][vio]") {

@@ -96,4 +96,8 @@ void relative_pose(const Eigen::Vector3d& p_a, const Eigen::Quaterniond& q_a, co
   if (S_z) *S_z = J_a * S_a * J_a.transpose() + J_b * S_b * J_b.transpose();
 }
 
+void add_scale_noise(const Eigen::Vector3d& p_z, double sigma, Matrix6d* S_z) {
+  S_z->topLeftCorner<3, 3>() += (sigma * sigma) * p_z * p_z.transpose();
+}
+
 }  // namespace fusion

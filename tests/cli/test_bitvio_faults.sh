@@ -115,6 +115,7 @@ expect_error "scale refit ratio" "scale_refit_ratio" -- "$BITVIO" run C --scale-
 expect_error "scale refit timeout" "scale_refit_timeout_s" -- "$BITVIO" run C --scale-refit-timeout 0
 expect_error "output smoothing" "output_smoothing_s" -- "$BITVIO" run C --smoothing -1
 expect_error "still window" "still_max_window_s" -- "$BITVIO" run C --still-max-window 0.1
+expect_error "relative scale sigma" "relative_scale_sigma" -- "$BITVIO" run C --relative-scale-sigma -0.1
 expect_error "corruption kind" "--corrupt-images" "fog" -- "$BITVIO" run C --corrupt-images 0.1:fog
 expect_error "corruption share" "--corrupt-images" "corrupt_share" -- "$BITVIO" run C --corrupt-images 1.1
 expect_error "fault seed" "--fault-seed" -- "$BITVIO" run C --fault-seed many

@@ -496,6 +496,9 @@ void add_run_options(CLI::App* c, RunArgs& a) {
   c->add_option("--scale-refit-timeout", a.scale_refit_timeout,
                 "s of BIT-VO poses a scale refit may take before fusion resumes with the previous, widened scale "
                 "(default " + std::to_string(a.scale_refit_timeout) + ")");
+  c->add_option("--relative-scale-sigma", a.relative_scale_sigma,
+                "relative sigma of BIT-VO's scale error along each relative translation; 0: none (default " +
+                    std::to_string(a.relative_scale_sigma) + ")");
   c->add_option("--still-max-window", a.still_max_window,
                 "s: a still start averages the IMU until the motion begins, at most this long; 0.3: a fixed "
                 "0.3 s window (default " + std::to_string(a.still_max_window) + ")");
@@ -546,6 +549,7 @@ int cmd_run(const RunArgs& a) {
   o.vo_latency_s = a.vo_latency;
   o.vo.noise = a.noise;
   o.vo_covariance_scale = a.vo_covariance_scale;
+  o.relative_scale_sigma = a.relative_scale_sigma;
   o.ekf.scale_random_walk = a.scale_random_walk;
   o.scale_window_s = a.scale_window;
   o.scale_refit_outliers = a.scale_refit;

@@ -53,4 +53,11 @@ void relative_pose(const Eigen::Vector3d& p_a, const Eigen::Quaterniond& q_a, co
                    const Eigen::Vector3d& p_b, const Eigen::Quaterniond& q_b, const Matrix6d& S_b,
                    Eigen::Vector3d* p_z, Eigen::Quaterniond* q_z, Matrix6d* S_z);
 
+// Adds to a relative pose's covariance S_z (as relative_pose gives it) a
+// scale error of relative sigma along its translation p_z: z_p = (1 + s) p
+// with s ~ N(0, sigma^2) adds sigma^2 p_z p_z^T to the translation block.
+// A monocular map's scale is a shared error that relative_pose cancels;
+// this is the part of it that changes between the two poses.
+void add_scale_noise(const Eigen::Vector3d& p_z, double sigma, Matrix6d* S_z);
+
 }  // namespace fusion

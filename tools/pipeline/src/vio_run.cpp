@@ -78,6 +78,7 @@ void VioRunOptions::validate() const {
   pos(relative_interval_s, "relative_interval_s");
   nonneg(absolute_interval_s, "absolute_interval_s");
   pos(vo_covariance_scale, "vo_covariance_scale");
+  nonneg(relative_scale_sigma, "relative_scale_sigma");
   if (!(output_smoothing_s >= 0) || !std::isfinite(output_smoothing_s))
     throw std::invalid_argument("VioRunOptions: output_smoothing_s must be >= 0");
   pos(still_window_s, "still_window_s");
@@ -540,6 +541,7 @@ class Vio {
       Quaterniond q_z;
       Matrix6d S_z;
       fusion::relative_pose(ref_.p, ref_.q, ref_.S, cur.p, cur.q, cur.S, &p_z, &q_z, &S_z);
+      fusion::add_scale_noise(p_z, o_.relative_scale_sigma, &S_z);
       const bool off_scale = scale_off(p_z, pd.T_w_c);
       out->update = ekf_.update_relative(cur.t_ns, p_z, q_z, S_z, true);
       ref_ = cur;

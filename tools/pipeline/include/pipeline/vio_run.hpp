@@ -108,6 +108,11 @@ struct VioRunOptions {
   // truth is about 3x their dof at 1; 4 gave the lowest ATE on the suite and
   // under its faults (factors 3 to 8 measured: docs/results.md).
   double vo_covariance_scale = 4.0;    // > 0
+  // Relative mode: BIT-VO's covariance holds its map fixed, so it misses
+  // the map's scale error, which wanders from one interval to the next.
+  // Each relative translation p_z gets a scale error of this relative sigma
+  // along itself (fusion::add_scale_noise). 0: none.
+  double relative_scale_sigma = 0.05;   // relative, >= 0
   double still_window_s = 0.3;         // s, > 0: IMU at the start tested for stillness
   // A still start then keeps averaging while the IMU stays still: its gyro
   // bias and tilt errors fall as 1 / sqrt(window). It ends at a motion onset
