@@ -34,11 +34,14 @@ export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 # pose optimisation and bundle adjustment), which the sanitizers' slowdown
 # breaks by design; and the memory-flatness check of a 60-s run, since
 # ASan's quarantine of freed memory (256 MB) grows the resident set by
-# design. Everything else they check runs in `make test`.
-timing_only='^(spline: at\(\) costs microseconds|pose: optimize_pose time for 100, 200, 300 points|bundle adjustment: time for 5 keyframes x 200 points, and the time budget|cli_long_run)$'
+# design. And the suite's accuracy targets (cli_bitvio_suite): the whole
+# A..H suite would take about 17 min of a core here, and every code path it
+# runs is run under the sanitizers by test_pipeline_vio and the other CLI
+# tests. Everything else they check runs in `make test`.
+skipped='^(spline: at\(\) costs microseconds|pose: optimize_pose time for 100, 200, 300 points|bundle adjustment: time for 5 keyframes x 200 points, and the time budget|cli_long_run|cli_bitvio_suite)$'
 rc=0
 # shellcheck disable=SC2086
-(cd "$build" && ctest --output-on-failure -j "$jobs" --timeout 1500 -E "$timing_only" ${CTEST_ARGS:-}) || rc=$?
+(cd "$build" && ctest --output-on-failure -j "$jobs" --timeout 1500 -E "$skipped" ${CTEST_ARGS:-}) || rc=$?
 end=$(date +%s)
 echo "sanitize: ctest in $((end - built)) s, total $((end - start)) s"
 exit "$rc"

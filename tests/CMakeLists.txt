@@ -142,6 +142,11 @@ if(FUSION_TEST_SOURCES AND TARGET fusion)
   target_compile_definitions(test_fusion PRIVATE BITVIO_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   catch_discover_tests(test_fusion)
 endif()
+# The issues' accuracy targets on the A..H suite, as make demo runs it
+# (tests/cli/test_bitvio_suite.sh, docs/results.md).
+add_test(NAME cli_bitvio_suite
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/test_bitvio_suite.sh $<TARGET_FILE:bitvio_cli>
+                 $<TARGET_FILE:fpsp_cli_check>)
 # bitvio run's fault injection end to end (tests/cli/test_bitvio_faults.sh, docs/reliability.md).
 add_test(NAME cli_bitvio_faults
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/test_bitvio_faults.sh $<TARGET_FILE:bitvio_cli>

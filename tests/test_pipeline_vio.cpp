@@ -281,8 +281,8 @@ TEST_CASE("BIT-VIO: a still start averages the IMU until the motion begins", "[p
   INFO("IMU-only " << la.imu_only_se3->ate_trans_m.rmse << " m, fixed window " << lf.imu_only_se3->ate_trans_m.rmse << " m");
   CHECK(la.imu_only_se3->ate_trans_m.rmse < 0.7 * lf.imu_only_se3->ate_trans_m.rmse);
   // BIT-VIO over C: 0.98 % of the path measured (1.09 % without the relative
-  // scale sigma); the bound leaves room for the sanitizer build, whose
-  // slower bundle adjustment can stop at its time budget.
+  // scale sigma). The 1 % target is checked on the whole suite by
+  // cli_bitvio_suite; here, where the sanitizers run too, a looser bound.
   REQUIRE(la.bitvio_se3.has_value());
   CHECK(la.bitvio_se3->ate_trans_m.rmse <= 0.0125 * la.vo.path_length_m);
   pipeline::VioRunOptions bad;
