@@ -73,7 +73,7 @@ fusion::Ekf moving_filter() {
   fusion::NominalState x;
   x.v_w_i = Eigen::Vector3d(0.5, 0.0, 0.0);
   x.lambda = 0.3;
-  fusion::Matrix25d P = fusion::Matrix25d::Identity() * 1e-4;
+  fusion::MatrixEd P = fusion::MatrixEd::Identity() * 1e-4;
   ekf.initialize(x, P);
   return ekf;
 }
@@ -98,7 +98,7 @@ void BM_ekf_update_relative(benchmark::State& st) {
   const fusion::Matrix6d R = fusion::Matrix6d::Identity() * 1e-6;
   Eigen::Vector3d p;
   Eigen::Quaterniond q;
-  fusion::measure_relative(base.clone(), base.state(), base.options().p_i_c, &p, &q);
+  fusion::measure_relative(base.clone(), base.state(), &p, &q);
   p += Eigen::Vector3d(1e-3, -2e-3, 5e-4);  // a residual to iterate on
   for (auto _ : st) {
     st.PauseTiming();
@@ -114,7 +114,7 @@ void BM_ekf_update_pose(benchmark::State& st) {
   for (int k = 1; k <= 40; ++k) base.propagate(sample(k));
   Eigen::Vector3d p;
   Eigen::Quaterniond q;
-  fusion::measure_pose(base.state(), base.options().p_i_c, &p, &q);
+  fusion::measure_pose(base.state(), &p, &q);
   p += Eigen::Vector3d(1e-3, -2e-3, 5e-4);
   const fusion::Matrix6d R = fusion::Matrix6d::Identity() * 1e-6;
   for (auto _ : st) {

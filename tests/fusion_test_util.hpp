@@ -35,16 +35,28 @@ inline fusion::NominalState random_state(std::mt19937_64& rng) {
   x.q_i_c = random_q(rng, 1.0);
   x.p_w_v = 0.3 * Eigen::Vector3d(u(rng), u(rng), u(rng));
   x.q_w_v = random_q(rng, 3.0);
+  x.p_i_c = Eigen::Vector3d(0.006, 0.04, 0.07) + 0.03 * Eigen::Vector3d(u(rng), u(rng), u(rng));
   return x;
 }
 
-// A diagonal prior of the 25-dim error state (1-sigma: 1 cm, 5 cm/s, 1-3 deg, ...).
-inline fusion::Matrix25d prior_P() {
-  fusion::Vector25d s;
+// A diagonal prior of the 28-dim error state (1-sigma: 1 cm, 5 cm/s, 1-3 deg, ...;
+// p_i_c 1 cm, used only where it is estimated).
+inline fusion::MatrixEd prior_P() {
+  fusion::VectorEd s;
   s << Eigen::Vector3d::Constant(0.01), Eigen::Vector3d::Constant(0.05), Eigen::Vector3d(0.02, 0.02, 0.05),
       Eigen::Vector3d::Constant(0.003), Eigen::Vector3d::Constant(0.05), 0.1, Eigen::Vector3d::Constant(0.01),
-      Eigen::Vector3d::Constant(0.05), Eigen::Vector3d::Constant(0.05);
+      Eigen::Vector3d::Constant(0.05), Eigen::Vector3d::Constant(0.05), Eigen::Vector3d::Constant(0.01);
   return s.cwiseAbs2().asDiagonal();
+}
+
+// A draw L n of the prior's error with p_i_c held fixed: n covers the
+// states before p_i_c (its rows of the Cholesky factor L are the last, so
+// the others do not depend on them) and p_i_c's error is zero.
+inline fusion::VectorEd fixed_p_i_c_draw(const fusion::MatrixEd& L, const Eigen::VectorXd& n) {
+  constexpr int k = fusion::ErrorIndex::p_ic;
+  fusion::VectorEd e = fusion::VectorEd::Zero();
+  e.head<k>() = L.topLeftCorner<k, k>() * n;
+  return e;
 }
 
 // The simulator's IMU sample as the filter's.

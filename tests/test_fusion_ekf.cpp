@@ -24,10 +24,10 @@ using Eigen::Matrix3d;
 using Eigen::Quaterniond;
 using Eigen::Vector3d;
 using fusion::ErrorIndex;
-using fusion::Matrix25d;
+using fusion::MatrixEd;
 using fusion::Matrix6d;
 using fusion::NominalState;
-using fusion::Vector25d;
+using fusion::VectorEd;
 
 using fusion_test::random_q;
 
@@ -38,7 +38,7 @@ NominalState random_state(uint64_t seed) {
   return x;
 }
 
-Matrix25d default_P() { return fusion_test::prior_P(); }
+MatrixEd default_P() { return fusion_test::prior_P(); }
 
 Matrix6d pose_R(double sp, double sr) {
   fusion::Vector6d d;
@@ -83,17 +83,17 @@ TEST_CASE("measurement Jacobian matches numerical differentiation on the manifol
   const Vector3d p_i_c(0.006, 0.04, 0.07);
   for (uint64_t seed = 1; seed <= 5; ++seed) {
     const NominalState x = random_state(seed);
-    const fusion::Matrix6x25d H = fusion::measurement_jacobian(x, p_i_c);
+    const fusion::Matrix6xEd H = fusion::measurement_jacobian(x);
     Vector3d p0;
     Quaterniond q0;
-    fusion::measure_pose(x, p_i_c, &p0, &q0);
+    fusion::measure_pose(x, &p0, &q0);
     const double h = 1e-6;
     double worst = 0;
     for (int j = 0; j < fusion::kErrorDim; ++j) {
       Vector3d pp, pm;
       Quaterniond qp, qm;
-      fusion::measure_pose(fusion::boxplus(x, Vector25d::Unit(j) * h), p_i_c, &pp, &qp);
-      fusion::measure_pose(fusion::boxplus(x, -Vector25d::Unit(j) * h), p_i_c, &pm, &qm);
+      fusion::measure_pose(fusion::boxplus(x, VectorEd::Unit(j) * h), &pp, &qp);
+      fusion::measure_pose(fusion::boxplus(x, -VectorEd::Unit(j) * h), &pm, &qm);
       fusion::Vector6d num;
       num.head<3>() = (pp - pm) / (2 * h);
       num.tail<3>() = (fusion::log_so3(q0.conjugate() * qp) - fusion::log_so3(q0.conjugate() * qm)) / (2 * h);
@@ -107,19 +107,19 @@ TEST_CASE("residual Jacobian matches numerical differentiation at a large residu
   const Vector3d p_i_c(0.006, 0.04, 0.07);
   const NominalState x = random_state(11);
   // The measurement of a state far from x: residual rotation ~0.5 rad.
-  Vector25d off = Vector25d::Zero();
+  VectorEd off = VectorEd::Zero();
   off.segment<3>(ErrorIndex::theta) = Vector3d(0.3, -0.2, 0.35);
   off.segment<3>(ErrorIndex::p) = Vector3d(0.2, 0.1, -0.1);
   Vector3d zp;
   Quaterniond zq;
-  fusion::measure_pose(fusion::boxplus(x, off), p_i_c, &zp, &zq);
-  fusion::Matrix6x25d H;
-  const fusion::Vector6d r0 = fusion::pose_residual(x, p_i_c, zp, zq, &H);
+  fusion::measure_pose(fusion::boxplus(x, off), &zp, &zq);
+  fusion::Matrix6xEd H;
+  const fusion::Vector6d r0 = fusion::pose_residual(x, zp, zq, &H);
   REQUIRE(r0.tail<3>().norm() > 0.3);
   const double h = 1e-6;
   for (int j = 0; j < fusion::kErrorDim; ++j) {
-    const fusion::Vector6d rp = fusion::pose_residual(fusion::boxplus(x, Vector25d::Unit(j) * h), p_i_c, zp, zq, nullptr);
-    const fusion::Vector6d rm = fusion::pose_residual(fusion::boxplus(x, -Vector25d::Unit(j) * h), p_i_c, zp, zq, nullptr);
+    const fusion::Vector6d rp = fusion::pose_residual(fusion::boxplus(x, VectorEd::Unit(j) * h), zp, zq, nullptr);
+    const fusion::Vector6d rm = fusion::pose_residual(fusion::boxplus(x, -VectorEd::Unit(j) * h), zp, zq, nullptr);
     REQUIRE((-(rp - rm) / (2 * h) - H.col(j)).cwiseAbs().maxCoeff() < 1e-6);
   }
 }
@@ -156,9 +156,9 @@ TEST_CASE("IMU step: mean matches a fine integration and F matches numerical dif
   const double h = 1e-6;
   double worst = 0, worst_bg = 0;
   for (int j = 0; j < fusion::kImuErrorDim; ++j) {
-    const NominalState yp = fusion::imu_step(fusion::boxplus(x, Vector25d::Unit(j) * h), acc, gyro, dt, g, noise, nullptr, nullptr);
-    const NominalState ym = fusion::imu_step(fusion::boxplus(x, -Vector25d::Unit(j) * h), acc, gyro, dt, g, noise, nullptr, nullptr);
-    const Vector25d num = (fusion::boxminus(yp, y) - fusion::boxminus(ym, y)) / (2 * h);
+    const NominalState yp = fusion::imu_step(fusion::boxplus(x, VectorEd::Unit(j) * h), acc, gyro, dt, g, noise, nullptr, nullptr);
+    const NominalState ym = fusion::imu_step(fusion::boxplus(x, -VectorEd::Unit(j) * h), acc, gyro, dt, g, noise, nullptr, nullptr);
+    const VectorEd num = (fusion::boxminus(yp, y) - fusion::boxminus(ym, y)) / (2 * h);
     const double err = (num.head<15>() - F.col(j)).cwiseAbs().maxCoeff();
     if (j >= ErrorIndex::b_g && j < ErrorIndex::b_g + 3) worst_bg = std::max(worst_bg, err);
     else worst = std::max(worst, err);
@@ -179,22 +179,22 @@ TEST_CASE("iterated update lowers the MAP cost below the one-shot EKF's", "[fusi
   // A strongly nonlinear case: scale prior 40 % off, rotations of the vision frame uncertain.
   NominalState truth = random_state(21);
   truth.lambda = 0.5;
-  Matrix25d P = default_P();
+  MatrixEd P = default_P();
   P(ErrorIndex::lambda, ErrorIndex::lambda) = 0.25 * 0.25;
   for (int k = 0; k < 3; ++k) P(ErrorIndex::theta_wv + k, ErrorIndex::theta_wv + k) = 0.3 * 0.3;
-  Vector25d off = Vector25d::Zero();
+  VectorEd off = VectorEd::Zero();
   off(ErrorIndex::lambda) = 0.2;
   off.segment<3>(ErrorIndex::theta_wv) = Vector3d(0.25, -0.2, 0.3);
   const NominalState prior = fusion::boxplus(truth, off);
   const Vector3d p_i_c(0.006, 0.04, 0.07);
   Vector3d zp;
   Quaterniond zq;
-  fusion::measure_pose(truth, p_i_c, &zp, &zq);
+  fusion::measure_pose(truth, &zp, &zq);
   const Matrix6d R = pose_R(1e-3, 1e-3);
 
   auto cost = [&](const NominalState& x) {
-    const Vector25d d = fusion::boxminus(x, prior);
-    const fusion::Vector6d r = fusion::pose_residual(x, p_i_c, zp, zq, nullptr);
+    const VectorEd d = fusion::boxminus(x, prior);
+    const fusion::Vector6d r = fusion::pose_residual(x, zp, zq, nullptr);
     return d.dot(P.ldlt().solve(d)) + r.dot(R.ldlt().solve(r));
   };
   auto run = [&](int iterations, fusion::UpdateInfo* info) {
@@ -215,8 +215,8 @@ TEST_CASE("iterated update lowers the MAP cost below the one-shot EKF's", "[fusi
   REQUIRE(i10.last_step_norm < 1e-6);
   REQUIRE(cost(iekf) < cost(ekf));
   // The converged iterate fits the measurement to its noise level, the EKF's does not.
-  const fusion::Vector6d r_iekf = fusion::pose_residual(iekf, p_i_c, zp, zq, nullptr);
-  const fusion::Vector6d r_ekf = fusion::pose_residual(ekf, p_i_c, zp, zq, nullptr);
+  const fusion::Vector6d r_iekf = fusion::pose_residual(iekf, zp, zq, nullptr);
+  const fusion::Vector6d r_ekf = fusion::pose_residual(ekf, zp, zq, nullptr);
   REQUIRE(r_iekf.norm() < 0.2 * r_ekf.norm());
   REQUIRE(r_iekf.norm() < 1e-2);
 }
@@ -227,12 +227,12 @@ TEST_CASE("bad input yields statuses and leaves the state finite", "[fusion]") {
   const Matrix6d R = pose_R(1e-3, 1e-3);
   Vector3d zp;
   Quaterniond zq;
-  fusion::measure_pose(x, f.options().p_i_c, &zp, &zq);
+  fusion::measure_pose(x, &zp, &zq);
 
   REQUIRE(f.propagate(fusion::ImuSample{}) == fusion::PredictStatus::NotInitialized);
   REQUIRE(f.update_pose(0, zp, zq, R) == fusion::UpdateStatus::NotInitialized);
 
-  Matrix25d badP = default_P();
+  MatrixEd badP = default_P();
   badP(3, 3) = -1;
   REQUIRE(f.initialize(x, badP) == fusion::InitStatus::InvalidCovariance);
   NominalState bad = x;
@@ -249,7 +249,7 @@ TEST_CASE("bad input yields statuses and leaves the state finite", "[fusion]") {
   s.t_ns += 2500000;
   REQUIRE(f.propagate(s) == fusion::PredictStatus::Ok);
   const NominalState before = f.state();
-  const Matrix25d P_before = f.covariance();
+  const MatrixEd P_before = f.covariance();
 
   fusion::ImuSample nan_s = s;
   nan_s.t_ns += 2500000;
@@ -300,8 +300,8 @@ TEST_CASE("options validate name the field", "[fusion]") {
   o.imu.gyro_noise_density = -1;
   REQUIRE_THROWS_WITH(o.validate(), Catch::Contains("gyro_noise_density"));
   o = {};
-  o.p_i_c.x() = std::nan("");
-  REQUIRE_THROWS_WITH(o.validate(), Catch::Contains("p_i_c"));
+  o.p_i_c_random_walk = std::nan("");
+  REQUIRE_THROWS_WITH(o.validate(), Catch::Contains("p_i_c_random_walk"));
   o = {};
   o.buffer_s = -1;
   REQUIRE_THROWS_AS(fusion::Ekf(o), std::invalid_argument);
@@ -433,7 +433,7 @@ TEST_CASE("delayed and out-of-order poses give the in-order result", "[fusion]")
     // Poses of the filter's own initial guess with noise: values only need to be plausible.
     Vector3d p;
     Quaterniond q;
-    fusion::measure_pose(x0, Vector3d(0.006, 0.04, 0.07), &p, &q);
+    fusion::measure_pose(x0, &p, &q);
     meas.push_back({k, p + 0.003 * Vector3d(n01(rng), n01(rng), n01(rng)),
                     q * fusion::exp_so3(0.003 * Vector3d(n01(rng), n01(rng), n01(rng)))});
   }
@@ -501,7 +501,7 @@ TEST_CASE("a pose ahead of the IMU is redone when the missing sample arrives; ga
   const Matrix6d R = pose_R(2e-3, 2e-3);
   Vector3d zp;
   Quaterniond zq;
-  fusion::measure_pose(x0, Vector3d(0.006, 0.04, 0.07), &zp, &zq);
+  fusion::measure_pose(x0, &zp, &zq);
   auto sample = [&](int k) {
     return fusion::ImuSample{x0.t_ns + k * 2500000LL, x0.q_w_i.conjugate() * Vector3d(0.1, 0, 9.81) + Vector3d(0.01 * k, 0, 0),
                              Vector3d(0.2, -0.1, 0.05 * k)};
@@ -544,7 +544,7 @@ TEST_CASE("the gate is bypassed after max_consecutive_outliers rejections", "[fu
   fusion::EkfOptions o;
   o.max_consecutive_outliers = 3;
   fusion::Ekf f(o);
-  fusion::measure_pose(x, o.p_i_c, &zp, &zq);
+  fusion::measure_pose(x, &zp, &zq);
   REQUIRE(f.initialize(x, default_P()) == fusion::InitStatus::Ok);
   const Vector3d far = zp + Vector3d(0.5, 0, 0);
   for (int i = 0; i < 3; ++i) {

@@ -35,12 +35,12 @@ using Eigen::Matrix3d;
 using Eigen::Quaterniond;
 using Eigen::Vector3d;
 using fusion::ErrorIndex;
-using fusion::Matrix25d;
+using fusion::MatrixEd;
 using fusion::Matrix6d;
-using fusion::Matrix6x25d;
+using fusion::Matrix6xEd;
 using fusion::NominalState;
 using fusion::PoseClone;
-using fusion::Vector25d;
+using fusion::VectorEd;
 using fusion::Vector6d;
 
 using fusion_test::prior_P;
@@ -48,12 +48,11 @@ using fusion_test::random_q;
 using fusion_test::random_state;
 
 // h(x, c) as a 6-vector difference on the manifold: [dp; Log(h0^-1 h)].
-Vector6d h_minus(const PoseClone& c, const NominalState& x, const PoseClone& c0, const NominalState& x0,
-                 const Vector3d& p_i_c) {
+Vector6d h_minus(const PoseClone& c, const NominalState& x, const PoseClone& c0, const NominalState& x0) {
   Vector3d p, p0;
   Quaterniond q, q0;
-  fusion::measure_relative(c, x, p_i_c, &p, &q);
-  fusion::measure_relative(c0, x0, p_i_c, &p0, &q0);
+  fusion::measure_relative(c, x, &p, &q);
+  fusion::measure_relative(c0, x0, &p0, &q0);
   Vector6d d;
   d << p - p0, fusion::log_so3(q0.conjugate() * q);
   return d;
@@ -71,23 +70,23 @@ TEST_CASE("relative measurement Jacobians match numerical differentiation", "[fu
     std::uniform_real_distribution<double> u(-1.0, 1.0);
     c.p_w_i = x.p_w_i + Vector3d(u(rng), u(rng), u(rng));
     c.q_w_i = x.q_w_i * random_q(rng, 1.0);
-    Matrix6x25d Hx;
+    Matrix6xEd Hx;
     Matrix6d Hc;
-    fusion::relative_jacobian(c, x, p_i_c, &Hx, &Hc);
-    Matrix6x25d Nx;
+    fusion::relative_jacobian(c, x, &Hx, &Hc);
+    Matrix6xEd Nx;
     Matrix6d Nc;
     for (int j = 0; j < fusion::kErrorDim; ++j) {
-      Vector25d e = Vector25d::Zero();
+      VectorEd e = VectorEd::Zero();
       e(j) = eps;
-      const Vector6d a = h_minus(c, fusion::boxplus(x, e), c, x, p_i_c);
-      const Vector6d b = h_minus(c, fusion::boxplus(x, Vector25d(-e)), c, x, p_i_c);
+      const Vector6d a = h_minus(c, fusion::boxplus(x, e), c, x);
+      const Vector6d b = h_minus(c, fusion::boxplus(x, VectorEd(-e)), c, x);
       Nx.col(j) = (a - b) / (2 * eps);
     }
     for (int j = 0; j < 6; ++j) {
       Vector6d e = Vector6d::Zero();
       e(j) = eps;
-      const Vector6d a = h_minus(fusion::boxplus(c, e), x, c, x, p_i_c);
-      const Vector6d b = h_minus(fusion::boxplus(c, Vector6d(-e)), x, c, x, p_i_c);
+      const Vector6d a = h_minus(fusion::boxplus(c, e), x, c, x);
+      const Vector6d b = h_minus(fusion::boxplus(c, Vector6d(-e)), x, c, x);
       Nc.col(j) = (a - b) / (2 * eps);
     }
     REQUIRE((Hx - Nx).cwiseAbs().maxCoeff() < 1e-6);
@@ -99,27 +98,27 @@ TEST_CASE("relative measurement Jacobians match numerical differentiation", "[fu
     // Residual Jacobian -dr/de at a large residual (0.5 rad, 0.3 units off).
     const Vector3d zp = [&] {
       Vector3d p;
-      fusion::measure_relative(c, x, p_i_c, &p, nullptr);
+      fusion::measure_relative(c, x, &p, nullptr);
       return Vector3d(p + Vector3d(0.3, -0.2, 0.1));
     }();
     Quaterniond zq;
-    fusion::measure_relative(c, x, p_i_c, nullptr, &zq);
+    fusion::measure_relative(c, x, nullptr, &zq);
     zq = zq * fusion::exp_so3(Vector3d(0.3, -0.3, 0.25));
-    Matrix6x25d Rx;
+    Matrix6xEd Rx;
     Matrix6d Rc;
-    fusion::relative_residual(c, x, p_i_c, zp, zq, &Rx, &Rc);
+    fusion::relative_residual(c, x, zp, zq, &Rx, &Rc);
     for (int j = 0; j < fusion::kErrorDim; ++j) {
-      Vector25d e = Vector25d::Zero();
+      VectorEd e = VectorEd::Zero();
       e(j) = eps;
-      const Vector6d a = fusion::relative_residual(c, fusion::boxplus(x, e), p_i_c, zp, zq, nullptr, nullptr);
-      const Vector6d b = fusion::relative_residual(c, fusion::boxplus(x, Vector25d(-e)), p_i_c, zp, zq, nullptr, nullptr);
+      const Vector6d a = fusion::relative_residual(c, fusion::boxplus(x, e), zp, zq, nullptr, nullptr);
+      const Vector6d b = fusion::relative_residual(c, fusion::boxplus(x, VectorEd(-e)), zp, zq, nullptr, nullptr);
       REQUIRE((Rx.col(j) + (a - b) / (2 * eps)).cwiseAbs().maxCoeff() < 1e-6);
     }
     for (int j = 0; j < 6; ++j) {
       Vector6d e = Vector6d::Zero();
       e(j) = eps;
-      const Vector6d a = fusion::relative_residual(fusion::boxplus(c, e), x, p_i_c, zp, zq, nullptr, nullptr);
-      const Vector6d b = fusion::relative_residual(fusion::boxplus(c, Vector6d(-e)), x, p_i_c, zp, zq, nullptr, nullptr);
+      const Vector6d a = fusion::relative_residual(fusion::boxplus(c, e), x, zp, zq, nullptr, nullptr);
+      const Vector6d b = fusion::relative_residual(fusion::boxplus(c, Vector6d(-e)), x, zp, zq, nullptr, nullptr);
       REQUIRE((Rc.col(j) + (a - b) / (2 * eps)).cwiseAbs().maxCoeff() < 1e-6);
     }
   }
@@ -129,10 +128,13 @@ TEST_CASE("cloning copies the pose covariance and the cross-covariance follows F
   std::mt19937_64 rng(9);
   NominalState x0 = random_state(rng);
   x0.t_ns = 0;
-  // A full (correlated) prior, so the copied blocks are not trivially diagonal.
-  Eigen::Matrix<double, 25, 25> A = Eigen::Matrix<double, 25, 25>::Random() * 0.02;
-  const Matrix25d P0 = prior_P() + A * A.transpose();
-  fusion::Ekf f;
+  // A full (correlated) prior, so the copied blocks are not trivially
+  // diagonal; p_i_c estimated, so its rows are part of it.
+  MatrixEd A = MatrixEd::Random() * 0.02;
+  const MatrixEd P0 = prior_P() + A * A.transpose();
+  fusion::EkfOptions eo;
+  eo.estimate_p_i_c = true;
+  fusion::Ekf f(eo);
   REQUIRE(f.initialize(x0, P0) == fusion::InitStatus::Ok);
   const Vector3d acc(0.3, -0.2, 9.9), gyro(0.2, -0.1, 0.3);
   REQUIRE(f.propagate(fusion::ImuSample{0, acc, gyro}) == fusion::PredictStatus::Ok);
@@ -141,7 +143,7 @@ TEST_CASE("cloning copies the pose covariance and the cross-covariance follows F
   const int idx[6] = {0, 1, 2, 6, 7, 8};
   for (int i = 0; i < 6; ++i) {
     for (int j = 0; j < 6; ++j) REQUIRE(f.clone_covariance()(i, j) == P0(idx[i], idx[j]));
-    for (int j = 0; j < 25; ++j) REQUIRE(f.clone_cross_covariance()(j, i) == P0(j, idx[i]));
+    for (int j = 0; j < fusion::kErrorDim; ++j) REQUIRE(f.clone_cross_covariance()(j, i) == P0(j, idx[i]));
   }
   // Independent product of the transitions of the same constant-rate steps.
   NominalState y = f.state();
@@ -154,13 +156,13 @@ TEST_CASE("cloning copies the pose covariance and the cross-covariance follows F
     y = fusion::imu_step(y, acc, gyro, dt, f.options().gravity_w, f.options().imu, &F, nullptr);
     Phi = F * Phi;
   }
-  Eigen::Matrix<double, 25, 6> expect;
+  fusion::MatrixEx6d expect;
   for (int i = 0; i < 6; ++i) expect.col(i) = P0.col(idx[i]);
   expect.topRows<15>() = (Phi * expect.topRows<15>()).eval();
   REQUIRE((f.clone_cross_covariance() - expect).cwiseAbs().maxCoeff() < 1e-12);
   REQUIRE(f.clone().p_w_i == x0.p_w_i);  // the clone stays fixed
   // The augmented covariance is a valid covariance.
-  Eigen::MatrixXd Pa(31, 31);
+  Eigen::MatrixXd Pa(fusion::kErrorDim + 6, fusion::kErrorDim + 6);
   Pa << f.covariance(), f.clone_cross_covariance(), f.clone_cross_covariance().transpose(), f.clone_covariance();
   const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(Pa);
   REQUIRE(es.eigenvalues().minCoeff() > 0.0);
@@ -193,7 +195,9 @@ TEST_CASE("relative updates: bad input yields statuses, the state is untouched",
   REQUIRE(f.update_relative(Vector3d::Zero(), fusion::exp_so3(Vector3d(2.0, 0, 0)), R) == fusion::UpdateStatus::Outlier);
   REQUIRE(f.has_clone());
   REQUIRE(fusion::boxminus(f.state(), x0).norm() < 1e-12);
-  REQUIRE(f.covariance() == prior_P());
+  MatrixEd P_held = prior_P();  // p_i_c held: initialize zeroed its block
+  P_held.block<3, 3>(ErrorIndex::p_ic, ErrorIndex::p_ic).setZero();
+  REQUIRE(f.covariance() == P_held);
   // A consistent one is applied, shrinks nothing it cannot see (p_w_v) and reclones.
   REQUIRE(f.update_relative(Vector3d::Zero(), Quaterniond::Identity(), R) == fusion::UpdateStatus::Applied);
   REQUIRE(f.has_clone());
@@ -239,13 +243,12 @@ SimRun sim_run(uint64_t seed, double vo_rate, double prior_var_scale) {
   const std::vector<sim::ImuSample> imu = sim::simulate_imu(*path, 0.0, T, io);
   auto truth = [&](const sim::ImuSample& s) { return fusion_test::true_state(*path, s, lambda, q_w_v); };
   fusion::EkfOptions opt;
-  opt.p_i_c = p_i_c;
   NominalState ref;
   ref.q_w_v = q_w_v;
-  const Matrix25d P0 = fusion::anchor_gauge(ref, prior_var_scale * prior_P(), opt.gravity_w, 1e-6);
-  const Matrix25d L0 = P0.llt().matrixL();
+  const MatrixEd P0 = fusion::anchor_gauge(ref, prior_var_scale * prior_P(), opt.gravity_w, 1e-6);
+  const MatrixEd L0 = P0.llt().matrixL();
   fusion::Ekf f(opt);
-  REQUIRE(f.initialize(fusion::boxplus(truth(imu[0]), L0 * gauss(25)), P0) == fusion::InitStatus::Ok);
+  REQUIRE(f.initialize(fusion::boxplus(truth(imu[0]), fusion_test::fixed_p_i_c_draw(L0, gauss(ErrorIndex::p_ic))), P0) == fusion::InitStatus::Ok);
 
   SimRun out;
   const int every = vo_rate > 0 ? static_cast<int>(std::lround(io.rate_hz / vo_rate)) : 0;
@@ -281,7 +284,7 @@ SimRun sim_run(uint64_t seed, double vo_rate, double prior_var_scale) {
   out.final_pos_err = (f.state().p_w_i - xt.p_w_i).norm();
   out.final_scale_err = std::abs(f.state().lambda / lambda - 1.0);
   {
-    const Vector25d e = fusion::boxminus(xt, f.state());
+    const VectorEd e = fusion::boxminus(xt, f.state());
     Eigen::Matrix<double, 10, 1> es;
     es << e.head<9>(), e(15);
     Eigen::Matrix<double, 10, 10> Ps;
@@ -297,6 +300,95 @@ SimRun sim_run(uint64_t seed, double vo_rate, double prior_var_scale) {
 }
 
 }  // namespace
+
+namespace {
+
+struct LeverRun {
+  Vector3d p_i_c_err = Vector3d::Zero();   // m, final estimate - truth
+  Eigen::Matrix3d P_ic = Eigen::Matrix3d::Zero();
+  bool finite = true;
+};
+
+// 6 s of the circle (one turn and a fifth, so the lever arm swings), IMU
+// with noise and biases, relative VO poses at 10 Hz made with the true
+// camera-in-IMU translation; the filter starts on the truth except p_i_c,
+// which starts at the calibration `p_cal`, estimated (prior sigma 5 cm) or
+// held fixed.
+LeverRun lever_run(uint64_t seed, const Vector3d& p_true, const Vector3d& p_cal, bool estimate) {
+  const auto path = std::make_shared<sim::Trajectory>(sim::TrajectoryParams{});
+  const double T = 6.0, lambda = 0.5;
+  const Quaterniond q_w_v = fusion::exp_so3(Vector3d(0.1, -0.05, 0.7));
+  Matrix6d Rvo = Matrix6d::Zero();
+  Rvo.diagonal() << Vector3d::Constant(1.5e-3 * 1.5e-3), Vector3d::Constant(3e-3 * 3e-3);
+  const Matrix6d Lvo = Rvo.llt().matrixL();
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> n01;
+  sim::ImuOptions io;
+  io.seed = seed + 11;
+  const std::vector<sim::ImuSample> imu = sim::simulate_imu(*path, 0.0, T, io);
+  fusion::EkfOptions opt;
+  opt.estimate_p_i_c = estimate;
+  NominalState x0 = fusion_test::true_state(*path, imu[0], lambda, q_w_v);
+  x0.p_i_c = p_cal;
+  MatrixEd P0 = 0.01 * prior_P();
+  P0.block<3, 3>(ErrorIndex::p_ic, ErrorIndex::p_ic) = 0.05 * 0.05 * Matrix3d::Identity();
+  fusion::Ekf f(opt);
+  REQUIRE(f.initialize(x0, fusion::anchor_gauge(x0, P0, opt.gravity_w, 1e-6)) == fusion::InitStatus::Ok);
+  const int every = static_cast<int>(std::lround(io.rate_hz / 10.0));
+  Vector3d p_wc_k = Vector3d::Zero();
+  Quaterniond q_wc_k = Quaterniond::Identity();
+  for (size_t k = 0; k < imu.size(); ++k) {
+    REQUIRE(f.propagate(fusion_test::to_fusion(imu[k])) == fusion::PredictStatus::Ok);
+    if (k % static_cast<size_t>(every) != 0) continue;
+    const sim::State st = path->at(imu[k].t);
+    const Vector3d p_wc = st.p_w_b + st.q_w_b * p_true;  // q_i_c = identity
+    const Quaterniond q_wc = st.q_w_b;
+    if (f.has_clone()) {
+      Eigen::Matrix<double, 6, 1> g;
+      for (int i = 0; i < 6; ++i) g(i) = n01(rng);
+      const Vector6d n = Lvo * g;
+      const Vector3d zp = lambda * (q_wc_k.conjugate() * (p_wc - p_wc_k)) + n.head<3>();
+      const Quaterniond zq = q_wc_k.conjugate() * q_wc * fusion::exp_so3(n.tail<3>());
+      if (f.update_relative(zp, zq, Rvo) != fusion::UpdateStatus::Applied) continue;
+    } else {
+      REQUIRE(f.clone_pose());
+    }
+    p_wc_k = p_wc;
+    q_wc_k = q_wc;
+  }
+  LeverRun out;
+  out.p_i_c_err = f.state().p_i_c - p_true;
+  out.P_ic = f.covariance().block<3, 3>(ErrorIndex::p_ic, ErrorIndex::p_ic);
+  out.finite = f.covariance().allFinite() && f.state().p_w_i.allFinite();
+  return out;
+}
+
+}  // namespace
+
+TEST_CASE("camera-in-IMU translation: estimated when asked, held exactly when not", "[fusion][relative]") {
+  // The calibration is 4.2 cm off, along the IMU's x and z: the circle turns
+  // about the IMU's y (the vertical), which moves the camera through x and z.
+  const Vector3d p_true(0.006, 0.04, 0.07), p_cal = p_true + Vector3d(0.03, 0.0, -0.03);
+  for (uint64_t seed = 1; seed <= 3; ++seed) {
+    const LeverRun est = lever_run(seed, p_true, p_cal, true);
+    const LeverRun fixed = lever_run(seed, p_true, p_cal, false);
+    INFO("seed " << seed << ": p_i_c error " << est.p_i_c_err.transpose() << " m (sigma "
+                 << est.P_ic.diagonal().cwiseSqrt().transpose() << ")");
+    REQUIRE(est.finite);
+    REQUIRE(fixed.finite);
+    // Held: the calibration is untouched and has no covariance.
+    REQUIRE(fixed.p_i_c_err == p_cal - p_true);
+    REQUIRE(fixed.P_ic.cwiseAbs().maxCoeff() == 0.0);
+    // Estimated: the swung axes are learnt to a fraction of the offset, and
+    // the error is within the filter's own uncertainty (3 dof, 99.9 %).
+    CHECK(Eigen::Vector2d(est.p_i_c_err.x(), est.p_i_c_err.z()).norm() < 0.25 * (p_cal - p_true).norm());
+    CHECK(est.p_i_c_err.dot(est.P_ic.ldlt().solve(est.p_i_c_err)) < 16.27);
+    CHECK(est.P_ic(0, 0) < 0.1 * 0.05 * 0.05);
+    CHECK(est.P_ic(2, 2) < 0.1 * 0.05 * 0.05);
+    // The vertical (the IMU's y here) barely swings: it stays near its prior.
+    CHECK(est.P_ic(1, 1) > 0.1 * 0.05 * 0.05);
+  }
+}
 
 namespace {
 
@@ -368,6 +460,7 @@ TEST_CASE("one relative update equals the textbook augmented EKF update; absolut
   fusion::EkfOptions opt;
   opt.max_iterations = 1;  // plain EKF: one linearisation, closed form below
   opt.gate_chi2 = 0;
+  opt.estimate_p_i_c = true;  // its Jacobian columns take part
   fusion::Ekf f(opt);
   REQUIRE(f.initialize(x0, prior_P()) == fusion::InitStatus::Ok);
   const Vector3d acc(0.5, 0.2, 9.7), gyro(0.3, -0.2, 0.4);
@@ -378,29 +471,29 @@ TEST_CASE("one relative update equals the textbook augmented EKF update; absolut
             fusion::PredictStatus::Ok);
   const NominalState xb = f.state();
   const PoseClone cb = f.clone();
-  Eigen::MatrixXd Pa(31, 31);
+  Eigen::MatrixXd Pa(fusion::kErrorDim + 6, fusion::kErrorDim + 6);
   Pa << f.covariance(), f.clone_cross_covariance(), f.clone_cross_covariance().transpose(), f.clone_covariance();
   Vector3d zp;
   Quaterniond zq;
-  fusion::measure_relative(cb, xb, opt.p_i_c, &zp, &zq);
+  fusion::measure_relative(cb, xb, &zp, &zq);
   zp += Vector3d(0.01, -0.02, 0.015);
   zq = zq * fusion::exp_so3(Vector3d(0.01, 0.02, -0.01));
   Matrix6d R = Matrix6d::Identity() * 1e-4;
   R(0, 4) = R(4, 0) = 2e-5;
-  Matrix6x25d Hx;
+  Matrix6xEd Hx;
   Matrix6d Hc;
-  const Vector6d r = fusion::relative_residual(cb, xb, opt.p_i_c, zp, zq, &Hx, &Hc);
-  Eigen::MatrixXd H(6, 31);
+  const Vector6d r = fusion::relative_residual(cb, xb, zp, zq, &Hx, &Hc);
+  Eigen::MatrixXd H(6, fusion::kErrorDim + 6);
   H << Hx, Hc;
   const Eigen::MatrixXd S = H * Pa * H.transpose() + R;
   const Eigen::MatrixXd K = Pa * H.transpose() * S.inverse();
   const Eigen::VectorXd dx = K * r;
-  const Eigen::MatrixXd IKH = Eigen::MatrixXd::Identity(31, 31) - K * H;
+  const Eigen::MatrixXd IKH = Eigen::MatrixXd::Identity(fusion::kErrorDim + 6, fusion::kErrorDim + 6) - K * H;
   const Eigen::MatrixXd Pn = IKH * Pa * IKH.transpose() + K * R * K.transpose();
   REQUIRE(f.update_relative(zp, zq, R, false) == fusion::UpdateStatus::Applied);
   REQUIRE(f.last_update().mahalanobis_sq == Approx(r.dot(S.inverse() * r)).epsilon(1e-9));
-  REQUIRE(fusion::boxminus(f.state(), fusion::boxplus(xb, Vector25d(dx.head<25>()))).norm() < 1e-12);
-  REQUIRE((f.covariance() - Pn.topLeftCorner(25, 25)).cwiseAbs().maxCoeff() < 1e-12);
+  REQUIRE(fusion::boxminus(f.state(), fusion::boxplus(xb, VectorEd(dx.head<fusion::kErrorDim>()))).norm() < 1e-12);
+  REQUIRE((f.covariance() - Pn.topLeftCorner(fusion::kErrorDim, fusion::kErrorDim)).cwiseAbs().maxCoeff() < 1e-12);
   REQUIRE_FALSE(f.has_clone());
 
   // An absolute pose with a clone held moves the (correlated) clone and shrinks its covariance.
@@ -412,7 +505,7 @@ TEST_CASE("one relative update equals the textbook augmented EKF update; absolut
   const Matrix6d Pc1 = f.clone_covariance();
   Vector3d hp;
   Quaterniond hq;
-  fusion::measure_pose(f.state(), opt.p_i_c, &hp, &hq);
+  fusion::measure_pose(f.state(), &hp, &hq);
   REQUIRE(f.update_pose(f.state().t_ns, hp + Vector3d(0.05, 0, 0), hq, Matrix6d::Identity() * 1e-6) ==
           fusion::UpdateStatus::Applied);
   REQUIRE((f.clone().p_w_i - c1.p_w_i).norm() > 1e-4);
@@ -423,7 +516,7 @@ TEST_CASE("one relative update equals the textbook augmented EKF update; absolut
   // before the clone re-takes it, moved by the pose), clone time kept; before the buffer: TooOld.
   Vector3d hp2;
   Quaterniond hq2;
-  fusion::measure_pose(f.state(), opt.p_i_c, &hp2, &hq2);
+  fusion::measure_pose(f.state(), &hp2, &hq2);
   REQUIRE(f.update_pose(-1, hp2, hq2, Matrix6d::Identity() * 1e-4) == fusion::UpdateStatus::TooOld);
   const PoseClone c2 = f.clone();
   REQUIRE(f.update_pose(90000000, hp2, hq2, Matrix6d::Identity() * 1e-2) == fusion::UpdateStatus::Applied);
@@ -538,7 +631,7 @@ struct AbsEvent {
 struct Stream {
   std::vector<fusion::ImuSample> imu;  // noisy, biased, 400 Hz
   NominalState x0;                     // the truth at imu[0] perturbed by P0
-  Matrix25d P0;
+  MatrixEd P0;
   Matrix6d R;
   std::vector<RelEvent> rel;
   std::vector<AbsEvent> abs;
@@ -577,8 +670,8 @@ Stream make_stream(uint64_t seed, double T, double interval, double offset, int 
   ref.q_w_v = s.q_w_v;
   fusion::EkfOptions opt;
   s.P0 = fusion::anchor_gauge(ref, 0.01 * prior_P(), opt.gravity_w, 1e-6);
-  const Matrix25d L0 = s.P0.llt().matrixL();
-  s.x0 = fusion::boxplus(fusion_test::true_state(*s.path, raw[0], s.lambda, s.q_w_v), L0 * gauss(25));
+  const MatrixEd L0 = s.P0.llt().matrixL();
+  s.x0 = fusion::boxplus(fusion_test::true_state(*s.path, raw[0], s.lambda, s.q_w_v), fusion_test::fixed_p_i_c_draw(L0, gauss(ErrorIndex::p_ic)));
   auto camera = [&](int64_t t_ns, Vector3d* p, Quaterniond* q) {
     const sim::State st = s.path->at(1e-9 * static_cast<double>(t_ns));
     *p = st.p_w_b + st.q_w_b * p_i_c;  // q_i_c = identity
@@ -721,8 +814,8 @@ double covariance_diff(const fusion::Ekf& a, const fusion::Ekf& b) {
 }
 
 // Exact equality of everything a caller can see (a rejected call must not touch it).
-void require_untouched(const fusion::Ekf& f, const NominalState& x, const Matrix25d& P, bool clone,
-                       const PoseClone& c, const Matrix6d& P_cc, const fusion::Matrix25x6d& P_xc,
+void require_untouched(const fusion::Ekf& f, const NominalState& x, const MatrixEd& P, bool clone,
+                       const PoseClone& c, const Matrix6d& P_cc, const fusion::MatrixEx6d& P_xc,
                        const fusion::Ekf::BufferSizes& b) {
   REQUIRE(f.state().t_ns == x.t_ns);
   REQUIRE(fusion::boxminus(f.state(), x).norm() == 0.0);
@@ -832,7 +925,7 @@ TEST_CASE("delayed relative poses across absolute poses and clones re-apply them
   // An absolute pose from before the drop (and before the clone): the replay re-clones, then drops.
   Vector3d hp;
   Quaterniond hq;
-  fusion::measure_pose(late.state(), late.options().p_i_c, &hp, &hq);
+  fusion::measure_pose(late.state(), &hp, &hq);
   REQUIRE(late.update_pose(s.imu[10].t_ns, hp, hq, Matrix6d::Identity() * 1e-2) == UpdateStatus::Applied);
   REQUIRE(late.last_update().replayed_imu == 32);
   REQUIRE_FALSE(late.has_clone());
@@ -862,10 +955,10 @@ TEST_CASE("rejected delayed relative poses leave the state untouched", "[fusion]
   }
   feed_to(s.rel[4].k + 3);  // event 4 is now 3 samples late (between samples)
   const NominalState x = f.state();
-  const Matrix25d P = f.covariance();
+  const MatrixEd P = f.covariance();
   const PoseClone c = f.clone();
   const Matrix6d P_cc = f.clone_covariance();
-  const fusion::Matrix25x6d P_xc = f.clone_cross_covariance();
+  const fusion::MatrixEx6d P_xc = f.clone_cross_covariance();
   const fusion::Ekf::BufferSizes b = f.buffer_sizes();
   const RelEvent& e = s.rel[4];
   auto untouched = [&] { require_untouched(f, x, P, true, c, P_cc, P_xc, b); };
@@ -910,7 +1003,7 @@ TEST_CASE("rejected delayed relative poses leave the state untouched", "[fusion]
   REQUIRE(g.clone_pose());
   for (size_t j = 1; j < 300; ++j) REQUIRE(g.propagate(s.imu[j]) == fusion::PredictStatus::Ok);  // 0.75 s
   const NominalState gx = g.state();
-  const Matrix25d gP = g.covariance();
+  const MatrixEd gP = g.covariance();
   const fusion::Ekf::BufferSizes gb = g.buffer_sizes();
   REQUIRE(g.update_relative(s.imu[50].t_ns, e.zp, e.zq, s.R) == UpdateStatus::TooOld);
   require_untouched(g, gx, gP, true, g.clone(), g.clone_covariance(), g.clone_cross_covariance(), gb);

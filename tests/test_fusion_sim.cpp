@@ -25,10 +25,10 @@ using Eigen::Matrix3d;
 using Eigen::Quaterniond;
 using Eigen::Vector3d;
 using fusion::ErrorIndex;
-using fusion::Matrix25d;
+using fusion::MatrixEd;
 using fusion::Matrix6d;
 using fusion::NominalState;
-using fusion::Vector25d;
+using fusion::VectorEd;
 
 using fusion_test::prior_P;
 using fusion_test::to_fusion;
@@ -108,8 +108,8 @@ void monte_carlo(int max_iterations) {
   REQUIRE(opt.anchor_gauge);
   NominalState ref;
   ref.q_w_v = w.q_w_v;
-  const Matrix25d P0 = fusion::anchor_gauge(ref, prior_P(), opt.gravity_w, 1e-6);
-  const Matrix25d L0 = P0.llt().matrixL();
+  const MatrixEd P0 = fusion::anchor_gauge(ref, prior_P(), opt.gravity_w, 1e-6);
+  const MatrixEd L0 = P0.llt().matrixL();
 
   const int checkpoints = static_cast<int>(T) - 1;  // at t = 2, 3, ..., T s
   std::vector<double> nees_pose(checkpoints, 0.0), nees_full(checkpoints, 0.0);
@@ -132,7 +132,7 @@ void monte_carlo(int max_iterations) {
 
     // Initial estimate drawn from the prior around the truth (so NEES is meaningful).
     const NominalState x_true0 = truth_at(*path, imu[0], w);
-    const Vector25d e0 = L0 * gauss(25);
+    const VectorEd e0 = fusion_test::fixed_p_i_c_draw(L0, gauss(ErrorIndex::p_ic));
     fusion::Ekf f(opt);
     REQUIRE(f.initialize(fusion::boxplus(x_true0, e0), P0) == fusion::InitStatus::Ok);
 
@@ -177,8 +177,8 @@ void monte_carlo(int max_iterations) {
       REQUIRE(f.state().t_ns == s.t_ns);
       if (next_check < checkpoints && s.t_ns == std::llround((next_check + 2) * 1e9)) {
         const NominalState xt = truth_at(*path, s, w);
-        const Vector25d e = fusion::boxminus(xt, f.state());
-        const Matrix25d& P = f.covariance();
+        const VectorEd e = fusion::boxminus(xt, f.state());
+        const MatrixEd& P = f.covariance();
         Eigen::Matrix<double, 6, 1> ep;
         ep << e.segment<3>(ErrorIndex::p), e.segment<3>(ErrorIndex::theta);
         Matrix6d Pp;
@@ -187,7 +187,7 @@ void monte_carlo(int max_iterations) {
         // Full state less the anchored gauge (p_w_v and the yaw of q_w_v): 21 dof.
         const Vector3d u = f.state().q_w_v.conjugate() * Vector3d::UnitZ();
         const Vector3d b1 = u.unitOrthogonal(), b2 = u.cross(b1);
-        Eigen::Matrix<double, 21, 25> Tsel = Eigen::Matrix<double, 21, 25>::Zero();
+        Eigen::Matrix<double, 21, fusion::kErrorDim> Tsel = Eigen::Matrix<double, 21, fusion::kErrorDim>::Zero();
         Tsel.leftCols<19>().setIdentity();
         Tsel.block<1, 3>(19, ErrorIndex::theta_wv) = b1.transpose();
         Tsel.block<1, 3>(20, ErrorIndex::theta_wv) = b2.transpose();

@@ -298,14 +298,12 @@ TEST_CASE("vi_align: noise-free alignment recovers scale, gravity, velocities an
       CHECK(x.v_w_i.isApprox(a.v_w_i.back()));
       Vector3d p_v_c;
       Quaterniond q_v_c;
-      fusion::measure_pose(x, o.p_i_c, &p_v_c, &q_v_c);
+      fusion::measure_pose(x, &p_v_c, &q_v_c);
       CHECK((p_v_c - sc.poses.back().p_v_c).norm() < 1e-9 * (1.0 + p_v_c.norm()));
       CHECK(fusion::log_so3(q_v_c.conjugate() * sc.poses.back().q_v_c).norm() < 1e-9);
 
       // Ready: an EKF started from it predicts the VO pose 0.3 s later.
-      fusion::EkfOptions eo;
-      eo.p_i_c = o.p_i_c;
-      fusion::Ekf ekf(eo);
+      fusion::Ekf ekf;
       REQUIRE(ekf.initialize(x, fusion_test::prior_P()) == fusion::InitStatus::Ok);
       int64_t t_end = x.t_ns;
       for (const fusion::ImuSample& s : sc.imu)
@@ -314,7 +312,7 @@ TEST_CASE("vi_align: noise-free alignment recovers scale, gravity, velocities an
           t_end = s.t_ns;
         }
       REQUIRE(t_end > x.t_ns + to_ns(0.29));
-      fusion::measure_pose(ekf.state(), o.p_i_c, &p_v_c, &q_v_c);
+      fusion::measure_pose(ekf.state(), &p_v_c, &q_v_c);
       const fusion::VisualPose truth = vo_pose(path->at(1e-9 * static_cast<double>(t_end)), vision, so, t_end);
       const double pred = (p_v_c - truth.p_v_c).norm() / lambda;  // m
       worst_pred = std::max(worst_pred, pred);

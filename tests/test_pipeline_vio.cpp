@@ -297,6 +297,9 @@ TEST_CASE("BIT-VIO: a still start averages the IMU until the motion begins", "[p
   bad = pipeline::VioRunOptions{};
   bad.relative_scale_sigma = -0.1;
   CHECK_THROWS_WITH(bad.validate(), Catch::Contains("relative_scale_sigma"));
+  bad = pipeline::VioRunOptions{};
+  bad.extrinsic_translation_sigma = 0;
+  CHECK_THROWS_WITH(bad.validate(), Catch::Contains("extrinsic_translation_sigma"));
 }
 
 TEST_CASE("BIT-VIO: a source without an IMU is refused by name", "[pipeline][vio]") {

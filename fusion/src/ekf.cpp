@@ -31,13 +31,15 @@ bool finite_q(const Quaterniond& q) { return q.coeffs().allFinite(); }
 bool finite_state(const NominalState& x) {
   return x.p_w_i.allFinite() && x.v_w_i.allFinite() && finite_q(x.q_w_i) && x.b_g.allFinite() &&
          x.b_a.allFinite() && std::isfinite(x.lambda) && finite_q(x.q_i_c) && x.p_w_v.allFinite() &&
-         finite_q(x.q_w_v);
+         finite_q(x.q_w_v) && x.p_i_c.allFinite();
 }
 
-// Finite, with a positive diagonal (a cheap sanity check; SPD is kept by the Joseph form).
-bool sane_covariance(const Matrix25d& P) {
+// Finite, with a positive diagonal (a cheap sanity check; SPD is kept by the
+// Joseph form); the fixed p_i_c's block stays zero.
+bool sane_covariance(const MatrixEd& P, bool p_i_c_estimated) {
   if (!P.allFinite()) return false;
-  for (int i = 0; i < kErrorDim; ++i)
+  const int n = p_i_c_estimated ? kErrorDim : I::p_ic;
+  for (int i = 0; i < n; ++i)
     if (!(P(i, i) > 0.0)) return false;
   return true;
 }
@@ -80,7 +82,7 @@ void ImuNoiseParams::validate() const {
 void EkfOptions::validate() const {
   imu.validate();
   require(gravity_w.allFinite(), "gravity_w");
-  require(p_i_c.allFinite(), "p_i_c");
+  require(std::isfinite(p_i_c_random_walk) && p_i_c_random_walk >= 0, "p_i_c_random_walk");
   require(std::isfinite(scale_random_walk) && scale_random_walk >= 0, "scale_random_walk");
   require(std::isfinite(q_i_c_random_walk) && q_i_c_random_walk >= 0, "q_i_c_random_walk");
   require(std::isfinite(p_w_v_random_walk) && p_w_v_random_walk >= 0, "p_w_v_random_walk");
@@ -121,7 +123,7 @@ const char* to_string(PredictStatus s) {
   return "?";
 }
 
-NominalState boxplus(const NominalState& x, const Vector25d& e) {
+NominalState boxplus(const NominalState& x, const VectorEd& e) {
   NominalState y = x;
   y.p_w_i += e.segment<3>(I::p);
   y.v_w_i += e.segment<3>(I::v);
@@ -132,11 +134,12 @@ NominalState boxplus(const NominalState& x, const Vector25d& e) {
   y.q_i_c = (x.q_i_c * exp_so3(e.segment<3>(I::theta_ic))).normalized();
   y.p_w_v += e.segment<3>(I::p_wv);
   y.q_w_v = (x.q_w_v * exp_so3(e.segment<3>(I::theta_wv))).normalized();
+  y.p_i_c += e.segment<3>(I::p_ic);
   return y;
 }
 
-Vector25d boxminus(const NominalState& x, const NominalState& y) {
-  Vector25d e;
+VectorEd boxminus(const NominalState& x, const NominalState& y) {
+  VectorEd e;
   e.segment<3>(I::p) = x.p_w_i - y.p_w_i;
   e.segment<3>(I::v) = x.v_w_i - y.v_w_i;
   e.segment<3>(I::theta) = log_so3(y.q_w_i.conjugate() * x.q_w_i);
@@ -146,6 +149,7 @@ Vector25d boxminus(const NominalState& x, const NominalState& y) {
   e.segment<3>(I::theta_ic) = log_so3(y.q_i_c.conjugate() * x.q_i_c);
   e.segment<3>(I::p_wv) = x.p_w_v - y.p_w_v;
   e.segment<3>(I::theta_wv) = log_so3(y.q_w_v.conjugate() * x.q_w_v);
+  e.segment<3>(I::p_ic) = x.p_i_c - y.p_i_c;
   return e;
 }
 
@@ -196,25 +200,27 @@ NominalState imu_step(const NominalState& x, const Vector3d& acc, const Vector3d
   return y;
 }
 
-void measure_pose(const NominalState& x, const Vector3d& p_i_c, Vector3d* p_v_c, Quaterniond* q_v_c) {
+void measure_pose(const NominalState& x, Vector3d* p_v_c, Quaterniond* q_v_c) {
   if (p_v_c != nullptr)
-    *p_v_c = x.lambda * (x.q_w_v.conjugate() * (x.p_w_i + x.q_w_i * p_i_c - x.p_w_v));
+    *p_v_c = x.lambda * (x.q_w_v.conjugate() * (x.p_w_i + x.q_w_i * x.p_i_c - x.p_w_v));
   if (q_v_c != nullptr) *q_v_c = (x.q_w_v.conjugate() * x.q_w_i * x.q_i_c).normalized();
 }
 
-Matrix6x25d measurement_jacobian(const NominalState& x, const Vector3d& p_i_c) {
+Matrix6xEd measurement_jacobian(const NominalState& x) {
+  const Vector3d& p_i_c = x.p_i_c;
   const Matrix3d R_wv_T = x.q_w_v.toRotationMatrix().transpose();
   const Matrix3d R_wi = x.q_w_i.toRotationMatrix();
   const Vector3d m = x.p_w_i + R_wi * p_i_c - x.p_w_v;  // camera from the vision origin, world axes, m
   const Vector3d a = R_wv_T * m;
   const Matrix3d R_vc = (x.q_w_v.conjugate() * x.q_w_i * x.q_i_c).normalized().toRotationMatrix();
   const double l = x.lambda;
-  Matrix6x25d H = Matrix6x25d::Zero();
+  Matrix6xEd H = Matrix6xEd::Zero();
   H.block<3, 3>(0, I::p) = l * R_wv_T;
   H.block<3, 3>(0, I::theta) = -l * R_wv_T * R_wi * skew(p_i_c);
   H.block<3, 1>(0, I::lambda) = a;
   H.block<3, 3>(0, I::p_wv) = -l * R_wv_T;
   H.block<3, 3>(0, I::theta_wv) = l * skew(a);
+  H.block<3, 3>(0, I::p_ic) = l * R_wv_T * R_wi;
   // q_v_c = q_w_v^-1 q_w_i q_i_c with right perturbations of each factor.
   H.block<3, 3>(3, I::theta) = x.q_i_c.toRotationMatrix().transpose();
   H.block<3, 3>(3, I::theta_ic) = Matrix3d::Identity();
@@ -222,45 +228,49 @@ Matrix6x25d measurement_jacobian(const NominalState& x, const Vector3d& p_i_c) {
   return H;
 }
 
-Vector6d pose_residual(const NominalState& x, const Vector3d& p_i_c, const Vector3d& z_p, const Quaterniond& z_q,
-                       Matrix6x25d* H) {
+Vector6d pose_residual(const NominalState& x, const Vector3d& z_p, const Quaterniond& z_q, Matrix6xEd* H) {
   Vector3d hp;
   Quaterniond hq;
-  measure_pose(x, p_i_c, &hp, &hq);
+  measure_pose(x, &hp, &hq);
   Vector6d r;
   r.head<3>() = z_p - hp;
   r.tail<3>() = log_so3(hq.conjugate() * z_q);
   if (H != nullptr) {
-    *H = measurement_jacobian(x, p_i_c);
+    *H = measurement_jacobian(x);
     // Log(Exp(-J e) Exp(r)) ~= r - Jl^-1(r) J e.
     H->bottomRows<3>() = left_jacobian_inv(r.tail<3>()) * H->bottomRows<3>();
   }
   return r;
 }
 
-Matrix25d anchor_gauge(const NominalState& x, const Matrix25d& P, const Vector3d& gravity_w, double sigma) {
+MatrixEd anchor_gauge(const NominalState& x, const MatrixEd& P, const Vector3d& gravity_w, double sigma) {
   const Vector3d u = gauge_yaw_axis(x, gravity_w);
-  Matrix25d A = Matrix25d::Identity(), B = Matrix25d::Zero();
+  MatrixEd A = MatrixEd::Identity(), B = MatrixEd::Zero();
   A.block<3, 3>(I::p_wv, I::p_wv).setZero();
   A.block<3, 3>(I::theta_wv, I::theta_wv) = Matrix3d::Identity() - u * u.transpose();
   B.block<3, 3>(I::p_wv, I::p_wv) = Matrix3d::Identity();
   B.block<3, 3>(I::theta_wv, I::theta_wv) = u * u.transpose();
-  Matrix25d out = A * P * A.transpose() + sigma * sigma * B;
+  MatrixEd out = A * P * A.transpose() + sigma * sigma * B;
   return 0.5 * (out + out.transpose());
 }
 
 Ekf::Ekf(const EkfOptions& opt) : opt_(opt) { opt_.validate(); }
 
-InitStatus Ekf::initialize(const NominalState& x, const Matrix25d& P) {
+InitStatus Ekf::initialize(const NominalState& x, const MatrixEd& P) {
   if (!finite_state(x) || x.q_w_i.norm() < 1e-6 || x.q_i_c.norm() < 1e-6 || x.q_w_v.norm() < 1e-6)
     return InitStatus::NonFiniteState;
   if (!(x.lambda > 0.0)) return InitStatus::InvalidScale;
-  if (!spd(P)) return InitStatus::InvalidCovariance;
+  const bool pd = opt_.estimate_p_i_c ? spd(P) : spd(P.topLeftCorner<I::p_ic, I::p_ic>());
+  if (!pd) return InitStatus::InvalidCovariance;
   x_ = x;
   x_.q_w_i.normalize();
   x_.q_i_c.normalize();
   x_.q_w_v.normalize();
   P_ = 0.5 * (P + P.transpose());
+  if (!opt_.estimate_p_i_c) {
+    P_.middleRows<3>(I::p_ic).setZero();
+    P_.middleCols<3>(I::p_ic).setZero();
+  }
   has_prev_ = false;
   has_imu_ = false;
   consecutive_outliers_ = 0;
@@ -302,10 +312,11 @@ bool Ekf::step(const ImuSample& s, double* dt_out) {
   Matrix15d F, Qd;
   NominalState y = imu_step(x_, acc, gyro, dt, opt_.gravity_w, opt_.imu, &F, &Qd);
   y.t_ns = s.t_ns;
-  Matrix25d P = P_;
+  MatrixEd P = P_;
   P.topLeftCorner<15, 15>() = F * P_.topLeftCorner<15, 15>() * F.transpose() + Qd;
-  P.topRightCorner<15, 10>() = F * P_.topRightCorner<15, 10>();
-  P.bottomLeftCorner<10, 15>() = P.topRightCorner<15, 10>().transpose();
+  constexpr int kVision = kErrorDim - kImuErrorDim;
+  P.topRightCorner<15, kVision>() = F * P_.topRightCorner<15, kVision>();
+  P.bottomLeftCorner<kVision, 15>() = P.topRightCorner<15, kVision>().transpose();
   const double l = x_.lambda;
   P(I::lambda, I::lambda) += opt_.scale_random_walk * opt_.scale_random_walk * l * l * dt;
   Matrix3d Q_wv = Matrix3d::Identity() * (opt_.q_w_v_random_walk * opt_.q_w_v_random_walk * dt);
@@ -317,11 +328,13 @@ bool Ekf::step(const ImuSample& s, double* dt_out) {
   }
   P.block<3, 3>(I::theta_wv, I::theta_wv) += Q_wv;
   P.block<3, 3>(I::theta_ic, I::theta_ic).diagonal().array() += opt_.q_i_c_random_walk * opt_.q_i_c_random_walk * dt;
+  if (opt_.estimate_p_i_c)
+    P.block<3, 3>(I::p_ic, I::p_ic).diagonal().array() += opt_.p_i_c_random_walk * opt_.p_i_c_random_walk * dt;
   P.topLeftCorner<15, 15>() = 0.5 * (P.topLeftCorner<15, 15>() + P.topLeftCorner<15, 15>().transpose()).eval();
   // The clone is static: only the cross-covariance follows F (vision rows: identity).
-  Matrix25x6d P_xc = clone_.P_xc;
+  MatrixEx6d P_xc = clone_.P_xc;
   if (clone_.active) P_xc.topRows<15>() = (F * clone_.P_xc.topRows<15>()).eval();
-  if (!finite_state(y) || !sane_covariance(P) || !P_xc.allFinite()) return false;
+  if (!finite_state(y) || !sane_covariance(P, opt_.estimate_p_i_c) || !P_xc.allFinite()) return false;
   x_ = y;
   P_ = P;
   clone_.P_xc = P_xc;
@@ -403,7 +416,7 @@ UpdateStatus Ekf::iterate(const Residual& residual, const Matrix6d& Rm, UpdateIn
   PoseClone ci = c0;
   Eigen::MatrixXd H = Eigen::MatrixXd::Zero(6, n), K(n, 6);
   Eigen::VectorXd d(n), e(n);
-  Matrix6x25d Hx;
+  Matrix6xEd Hx;
   Matrix6d Hc;
   info->iterations = 0;
   for (int it = 0; it < opt_.max_iterations; ++it) {
@@ -428,7 +441,7 @@ UpdateStatus Ekf::iterate(const Residual& residual, const Matrix6d& Rm, UpdateIn
     K = llt.solve(PHt.transpose()).transpose();
     // Gauss-Newton step of the MAP cost around (xi, ci) (d = their deviation from the prior).
     e = -d + K * (r + H * d);
-    xi = boxplus(xi, Vector25d(e.head<kErrorDim>()));
+    xi = boxplus(xi, VectorEd(e.head<kErrorDim>()));
     if (aug) ci = boxplus(ci, Vector6d(e.tail<6>()));
     info->iterations = it + 1;
     info->last_step_norm = e.norm();
@@ -437,8 +450,8 @@ UpdateStatus Ekf::iterate(const Residual& residual, const Matrix6d& Rm, UpdateIn
   const Eigen::MatrixXd IKH = Eigen::MatrixXd::Identity(n, n) - K * H;
   Eigen::MatrixXd P = IKH * P0 * IKH.transpose() + K * Rm * K.transpose();
   P = 0.5 * (P + P.transpose()).eval();
-  const Matrix25d Px = P.topLeftCorner<kErrorDim, kErrorDim>();
-  if (!finite_state(xi) || !(xi.lambda > 0.0) || !sane_covariance(Px) || !P.allFinite())
+  const MatrixEd Px = P.topLeftCorner<kErrorDim, kErrorDim>();
+  if (!finite_state(xi) || !(xi.lambda > 0.0) || !sane_covariance(Px, opt_.estimate_p_i_c) || !P.allFinite())
     return UpdateStatus::NumericalFailure;
   if (aug) {
     if (!ci.p_w_i.allFinite() || !finite_q(ci.q_w_i)) return UpdateStatus::NumericalFailure;
@@ -456,19 +469,18 @@ UpdateStatus Ekf::iterate(const Residual& residual, const Matrix6d& Rm, UpdateIn
 }
 
 UpdateStatus Ekf::apply(const Event& m, UpdateInfo* info, bool gate) {
-  const Vector3d& p_i_c = opt_.p_i_c;
   switch (m.kind) {
     case EventKind::Absolute: {
-      auto residual = [&](const NominalState& x, const PoseClone&, Matrix6x25d* Hx, Matrix6d* Hc) {
+      auto residual = [&](const NominalState& x, const PoseClone&, Matrix6xEd* Hx, Matrix6d* Hc) {
         Hc->setZero();  // an absolute pose does not see the clone
-        return pose_residual(x, p_i_c, m.p, m.q, Hx);
+        return pose_residual(x, m.p, m.q, Hx);
       };
       return iterate(residual, m.R, info, gate);
     }
     case EventKind::Relative: {
       if (!clone_.active) return UpdateStatus::NoClone;
-      auto residual = [&](const NominalState& x, const PoseClone& c, Matrix6x25d* Hx, Matrix6d* Hc) {
-        return relative_residual(c, x, p_i_c, m.p, m.q, Hx, Hc);
+      auto residual = [&](const NominalState& x, const PoseClone& c, Matrix6xEd* Hx, Matrix6d* Hc) {
+        return relative_residual(c, x, m.p, m.q, Hx, Hc);
       };
       const UpdateStatus st = iterate(residual, m.R, info, gate);
       if (st != UpdateStatus::Applied) return st;
@@ -597,7 +609,7 @@ bool Ekf::replay_from(int64_t t_ns, const Event* fresh, UpdateInfo* fresh_info) 
   // snapshots after snap and the later events.
   struct Kept {
     NominalState x;
-    Matrix25d P;
+    MatrixEd P;
     CloneState clone;
     ImuSample prev;
     bool has_prev;
@@ -696,7 +708,7 @@ UpdateStatus Ekf::fuse(const Event& m, UpdateInfo* info) {
     if (ns_to_s(t_ns - x_.t_ns) > opt_.max_extrapolation_s) return UpdateStatus::TooNew;
     // Kept to undo the extrapolation if the event is not applied.
     const NominalState x_keep = x_;
-    const Matrix25d P_keep = P_;
+    const MatrixEd P_keep = P_;
     const CloneState clone_keep = clone_;
     const ImuSample prev_keep = prev_;
     const bool has_prev_keep = has_prev_;

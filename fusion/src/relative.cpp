@@ -19,8 +19,9 @@ PoseClone boxplus(const PoseClone& c, const Vector6d& e) {
   return y;
 }
 
-void measure_relative(const PoseClone& c, const NominalState& x, const Vector3d& p_i_c, Vector3d* p_rel,
+void measure_relative(const PoseClone& c, const NominalState& x, Vector3d* p_rel,
                       Quaterniond* q_rel) {
+  const Vector3d& p_i_c = x.p_i_c;
   if (p_rel != nullptr) {
     const Vector3d m = x.p_w_i + x.q_w_i * p_i_c - c.p_w_i - c.q_w_i * p_i_c;
     *p_rel = x.lambda * (x.q_i_c.conjugate() * (c.q_w_i.conjugate() * m));
@@ -28,8 +29,9 @@ void measure_relative(const PoseClone& c, const NominalState& x, const Vector3d&
   if (q_rel != nullptr) *q_rel = (x.q_i_c.conjugate() * c.q_w_i.conjugate() * x.q_w_i * x.q_i_c).normalized();
 }
 
-void relative_jacobian(const PoseClone& c, const NominalState& x, const Vector3d& p_i_c, Matrix6x25d* H_x,
+void relative_jacobian(const PoseClone& c, const NominalState& x, Matrix6xEd* H_x,
                        Matrix6d* H_c) {
+  const Vector3d& p_i_c = x.p_i_c;
   const Matrix3d R = x.q_w_i.toRotationMatrix();
   const Matrix3d Rc = c.q_w_i.toRotationMatrix();
   const Matrix3d Ric = x.q_i_c.toRotationMatrix();
@@ -38,7 +40,7 @@ void relative_jacobian(const PoseClone& c, const NominalState& x, const Vector3d
   const Vector3d b = Ric.transpose() * a;  // in camera frame k (metric)
   const double l = x.lambda;
   Quaterniond hq;
-  measure_relative(c, x, p_i_c, nullptr, &hq);
+  measure_relative(c, x, nullptr, &hq);
   const Matrix3d Rh = hq.toRotationMatrix();
   const Matrix3d A = Ric.transpose() * Rc.transpose();
   if (H_x != nullptr) {
@@ -47,6 +49,7 @@ void relative_jacobian(const PoseClone& c, const NominalState& x, const Vector3d
     H_x->block<3, 3>(0, I::theta) = -l * A * R * skew(p_i_c);
     H_x->block<3, 1>(0, I::lambda) = b;
     H_x->block<3, 3>(0, I::theta_ic) = l * skew(b);
+    H_x->block<3, 3>(0, I::p_ic) = l * A * (R - Rc);  // the lever arm at both ends
     H_x->block<3, 3>(3, I::theta) = Ric.transpose();
     H_x->block<3, 3>(3, I::theta_ic) = Matrix3d::Identity() - Rh.transpose();
   }
@@ -58,18 +61,18 @@ void relative_jacobian(const PoseClone& c, const NominalState& x, const Vector3d
   }
 }
 
-Vector6d relative_residual(const PoseClone& c, const NominalState& x, const Vector3d& p_i_c, const Vector3d& z_p,
-                           const Quaterniond& z_q, Matrix6x25d* H_x, Matrix6d* H_c) {
+Vector6d relative_residual(const PoseClone& c, const NominalState& x, const Vector3d& z_p,
+                           const Quaterniond& z_q, Matrix6xEd* H_x, Matrix6d* H_c) {
   Vector3d hp;
   Quaterniond hq;
-  measure_relative(c, x, p_i_c, &hp, &hq);
+  measure_relative(c, x, &hp, &hq);
   Vector6d r;
   r.head<3>() = z_p - hp;
   r.tail<3>() = log_so3(hq.conjugate() * z_q);
   if (H_x != nullptr || H_c != nullptr) {
-    Matrix6x25d Hx;
+    Matrix6xEd Hx;
     Matrix6d Hc;
-    relative_jacobian(c, x, p_i_c, &Hx, &Hc);
+    relative_jacobian(c, x, &Hx, &Hc);
     const Matrix3d Jinv = left_jacobian_inv(r.tail<3>());
     Hx.bottomRows<3>() = (Jinv * Hx.bottomRows<3>()).eval();
     Hc.bottomRows<3>() = (Jinv * Hc.bottomRows<3>()).eval();

@@ -634,6 +634,7 @@ ViAlignment align_visual_inertial(const std::vector<VisualPose>& poses_in, const
   x.v_w_i = out.v_w_i.back();
   x.b_g = b_g;
   x.b_a = o.b_a;
+  x.p_i_c = o.p_i_c;
   out.status = ViAlignStatus::Ok;
   return out;
 }

@@ -11,11 +11,11 @@
 //   appears in the vision frame as lambda * R_w_v^T d_w (BIT-VO's
 //   lengths = lambda * metres). p_w_v is metric (m, world frame).
 // - Nominal state: p_w_i [m, w], v_w_i [m/s, w], q_w_i, b_g [rad/s], b_a
-//   [m/s^2], lambda, q_i_c, p_w_v [m, w], q_w_v. p_i_c (camera in IMU, m) is
-//   a fixed calibration (EkfOptions::p_i_c).
-// - Error state (25), in this order (ErrorIndex):
+//   [m/s^2], lambda, q_i_c, p_w_v [m, w], q_w_v, p_i_c [m, i] (the camera in
+//   the IMU frame: a calibration held fixed unless EkfOptions::estimate_p_i_c).
+// - Error state (28), in this order (ErrorIndex):
 //     dp (w) | dv (w) | dtheta (i frame) | db_g | db_a | dlambda |
-//     dtheta_ic (c frame) | dp_wv (w) | dtheta_wv (v frame)
+//     dtheta_ic (c frame) | dp_wv (w) | dtheta_wv (v frame) | dp_ic (i)
 //   vectors additive (x = x_hat + dx), rotations on the right
 //   (q = q_hat * Exp(dtheta)), matching BIT-VO's pose covariance
 //   (bitvo/types.hpp). x (+) e and x (-) y are boxplus / boxminus below.
@@ -60,20 +60,20 @@
 
 namespace fusion {
 
-constexpr int kErrorDim = 25;
+constexpr int kErrorDim = 28;
 constexpr int kImuErrorDim = 15;
-using Vector25d = Eigen::Matrix<double, kErrorDim, 1>;
-using Matrix25d = Eigen::Matrix<double, kErrorDim, kErrorDim>;
+using VectorEd = Eigen::Matrix<double, kErrorDim, 1>;
+using MatrixEd = Eigen::Matrix<double, kErrorDim, kErrorDim>;
 using Matrix15d = Eigen::Matrix<double, kImuErrorDim, kImuErrorDim>;
 using Matrix6d = Eigen::Matrix<double, 6, 6>;
 using Vector6d = Eigen::Matrix<double, 6, 1>;
-using Matrix6x25d = Eigen::Matrix<double, 6, kErrorDim>;
-using Matrix25x6d = Eigen::Matrix<double, kErrorDim, 6>;
+using Matrix6xEd = Eigen::Matrix<double, 6, kErrorDim>;
+using MatrixEx6d = Eigen::Matrix<double, kErrorDim, 6>;
 
 // Offsets of the error-state blocks.
 struct ErrorIndex {
   static constexpr int p = 0, v = 3, theta = 6, b_g = 9, b_a = 12;
-  static constexpr int lambda = 15, theta_ic = 16, p_wv = 19, theta_wv = 22;
+  static constexpr int lambda = 15, theta_ic = 16, p_wv = 19, theta_wv = 22, p_ic = 25;
 };
 
 // Continuous-time IMU noise densities (white noise n: PSD density^2; the
@@ -91,7 +91,12 @@ struct ImuNoiseParams {
 struct EkfOptions {
   ImuNoiseParams imu;
   Eigen::Vector3d gravity_w = Eigen::Vector3d(0.0, 0.0, -9.81);  // m/s^2, world frame, finite
-  Eigen::Vector3d p_i_c = Eigen::Vector3d(0.006, 0.04, 0.07);    // m, camera in IMU (fixed calibration), finite
+  // The camera-in-IMU translation (NominalState::p_i_c) is a calibration.
+  // false: held fixed (its covariance block is zero, whatever initialize is
+  // given); true: estimated, from the prior initialize is given (observable
+  // through rotation: the lever arm moves the camera), with this random walk.
+  bool estimate_p_i_c = false;
+  double p_i_c_random_walk = 0.0;      // m/sqrt(s), >= 0
   // Random walks of the vision states (model slow VO drift and let the
   // filter track them): variance grows by rw^2 dt per axis.
   double scale_random_walk = 1e-3;     // 1/sqrt(s), RELATIVE: var(lambda) grows by (rw lambda)^2 dt; >= 0
@@ -130,17 +135,18 @@ struct NominalState {
   Eigen::Quaterniond q_i_c = Eigen::Quaterniond::Identity();
   Eigen::Vector3d p_w_v = Eigen::Vector3d::Zero();             // m, world
   Eigen::Quaterniond q_w_v = Eigen::Quaterniond::Identity();
+  Eigen::Vector3d p_i_c = Eigen::Vector3d(0.006, 0.04, 0.07);  // m, camera in IMU (i frame)
 };
 
 // x (+) e and the inverse x (-) y (= e with x = y (+) e), per the error state above.
-NominalState boxplus(const NominalState& x, const Vector25d& e);
-Vector25d boxminus(const NominalState& x, const NominalState& y);
+NominalState boxplus(const NominalState& x, const VectorEd& e);
+VectorEd boxminus(const NominalState& x, const NominalState& y);
 
 // P with the gauge anchored: the p_w_v block and the yaw direction of
 // dtheta_wv (u = R_w_v^T (-g_w / |g_w|), the world vertical in v) replaced by
 // sigma^2 (cross-covariances removed), the rest of dtheta_wv (roll, pitch of
 // v, observable through gravity) kept. sigma [m, rad] > 0 (e.g. 1e-6).
-Matrix25d anchor_gauge(const NominalState& x, const Matrix25d& P, const Eigen::Vector3d& gravity_w, double sigma);
+MatrixEd anchor_gauge(const NominalState& x, const MatrixEd& P, const Eigen::Vector3d& gravity_w, double sigma);
 
 // The filter's own IMU sample (independent of the simulator).
 struct ImuSample {
@@ -158,13 +164,13 @@ NominalState imu_step(const NominalState& x, const Eigen::Vector3d& acc, const E
                       const Eigen::Vector3d& gravity_w, const ImuNoiseParams& noise, Matrix15d* F, Matrix15d* Qd);
 
 // The measurement function and its Jacobian d h(x (+) e) (-) h(x) / de at
-// e = 0 (6x25, rows [p; theta], theta on the right of q_v_c).
-void measure_pose(const NominalState& x, const Eigen::Vector3d& p_i_c, Eigen::Vector3d* p_v_c, Eigen::Quaterniond* q_v_c);
-Matrix6x25d measurement_jacobian(const NominalState& x, const Eigen::Vector3d& p_i_c);
+// e = 0 (6x28, rows [p; theta], theta on the right of q_v_c).
+void measure_pose(const NominalState& x, Eigen::Vector3d* p_v_c, Eigen::Quaterniond* q_v_c);
+Matrix6xEd measurement_jacobian(const NominalState& x);
 // Residual r(x) = [z_p - h_p(x); Log(h_q(x)^-1 z_q)] and its Jacobian -dr/de
 // (the rotation rows are Jl^-1(r_theta) times those of measurement_jacobian).
-Vector6d pose_residual(const NominalState& x, const Eigen::Vector3d& p_i_c, const Eigen::Vector3d& z_p,
-                       const Eigen::Quaterniond& z_q, Matrix6x25d* H);
+Vector6d pose_residual(const NominalState& x, const Eigen::Vector3d& z_p, const Eigen::Quaterniond& z_q,
+                       Matrix6xEd* H);
 
 enum class InitStatus { Ok, NonFiniteState, InvalidScale, InvalidCovariance };
 enum class PredictStatus {
@@ -212,8 +218,10 @@ class Ekf {
   explicit Ekf(const EkfOptions& opt = {});  // validates opt (throws std::invalid_argument)
 
   // Sets the state (quaternions normalised) and covariance (symmetrised);
-  // clears the history. The state is invalid until this returns Ok.
-  InitStatus initialize(const NominalState& x, const Matrix25d& P);
+  // clears the history. The state is invalid until this returns Ok. With
+  // p_i_c fixed (EkfOptions::estimate_p_i_c false) its rows and columns of P
+  // are set to zero and the rest must be SPD; estimated, all of P must be.
+  InitStatus initialize(const NominalState& x, const MatrixEd& P);
   bool initialized() const { return initialized_; }
 
   // Integrates from the filter's time to s.t_ns, with the mean of the
@@ -246,7 +254,7 @@ class Ekf {
   bool has_clone() const { return clone_.active; }
   const PoseClone& clone() const { return clone_.c; }
   const Matrix6d& clone_covariance() const { return clone_.P_cc; }
-  const Matrix25x6d& clone_cross_covariance() const { return clone_.P_xc; }  // E[e_x e_c^T]
+  const MatrixEx6d& clone_cross_covariance() const { return clone_.P_xc; }  // E[e_x e_c^T]
   // Fuses z = T_v_c(clone)^-1 T_v_c(t_ns) (p_rel in vision units) with
   // covariance R, iterated and gated as update_pose, against the clone held
   // at t_ns. Older than the filter's time: applied at t_ns from the buffer
@@ -271,7 +279,7 @@ class Ekf {
   BufferSizes buffer_sizes() const { return BufferSizes{history_.size(), imu_.size(), events_.size()}; }
 
   const NominalState& state() const { return x_; }
-  const Matrix25d& covariance() const { return P_; }
+  const MatrixEd& covariance() const { return P_; }
   const UpdateInfo& last_update() const { return info_; }
   const EkfOptions& options() const { return opt_; }
 
@@ -289,12 +297,12 @@ class Ekf {
   struct CloneState {
     bool active = false;
     PoseClone c;
-    Matrix25x6d P_xc = Matrix25x6d::Zero();
+    MatrixEx6d P_xc = MatrixEx6d::Zero();
     Matrix6d P_cc = Matrix6d::Identity();
   };
   struct Snapshot {
     NominalState x;
-    Matrix25d P;
+    MatrixEd P;
     CloneState clone;
     ImuSample prev;  // the rates at x.t_ns (start of the next step)
     bool has_prev;
@@ -328,7 +336,7 @@ class Ekf {
   EkfOptions opt_;
   bool initialized_ = false;
   NominalState x_;
-  Matrix25d P_ = Matrix25d::Identity();
+  MatrixEd P_ = MatrixEd::Identity();
   ImuSample prev_;
   bool has_prev_ = false;
   bool has_imu_ = false;

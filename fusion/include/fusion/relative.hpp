@@ -32,15 +32,14 @@ namespace fusion {
 // c (+) e (e = [dp; dtheta]).
 PoseClone boxplus(const PoseClone& c, const Vector6d& e);
 
-void measure_relative(const PoseClone& c, const NominalState& x, const Eigen::Vector3d& p_i_c,
-                      Eigen::Vector3d* p_rel, Eigen::Quaterniond* q_rel);
+void measure_relative(const PoseClone& c, const NominalState& x, Eigen::Vector3d* p_rel, Eigen::Quaterniond* q_rel);
 // d h (-) h / d(e_x, e_c) at zero: rows [p; theta (right of q_rel)].
-void relative_jacobian(const PoseClone& c, const NominalState& x, const Eigen::Vector3d& p_i_c, Matrix6x25d* H_x,
+void relative_jacobian(const PoseClone& c, const NominalState& x, Matrix6xEd* H_x,
                        Matrix6d* H_c);
 // Residual and its Jacobians -dr/de_x, -dr/de_c (rotation rows premultiplied
 // by Jl^-1(r_theta), as pose_residual). H_x or H_c may be null.
-Vector6d relative_residual(const PoseClone& c, const NominalState& x, const Eigen::Vector3d& p_i_c,
-                           const Eigen::Vector3d& z_p, const Eigen::Quaterniond& z_q, Matrix6x25d* H_x,
+Vector6d relative_residual(const PoseClone& c, const NominalState& x,
+                           const Eigen::Vector3d& z_p, const Eigen::Quaterniond& z_q, Matrix6xEd* H_x,
                            Matrix6d* H_c);
 
 // The relative pose z = T_a^-1 T_b of two camera poses (p in vision units,

@@ -106,6 +106,7 @@ void VioRunOptions::validate() const {
   pos(gyro_bias_sigma, "gyro_bias_sigma");
   pos(acc_bias_sigma, "acc_bias_sigma");
   pos(extrinsic_rotation_sigma, "extrinsic_rotation_sigma");
+  pos(extrinsic_translation_sigma, "extrinsic_translation_sigma");
   nonneg(vo_latency_s, "vo_latency_s");
   if (vo_latency_s > 0) {
     if (mode != VioMode::Relative)
@@ -123,7 +124,7 @@ namespace {
 using Eigen::Quaterniond;
 using Eigen::Vector3d;
 using fusion::ErrorIndex;
-using fusion::Matrix25d;
+using fusion::MatrixEd;
 using fusion::Matrix6d;
 
 double seconds(int64_t ns) { return static_cast<double>(ns) * 1e-9; }
@@ -234,13 +235,13 @@ class Vio {
  public:
   Vio(const VioRunOptions& o, const ImuInfo& imu) : o_(o), screen_(o.imu_check, o.ekf.max_imu_gap_s, &w_) {
     o_.ekf.imu = imu.noise;
-    o_.ekf.p_i_c = imu.p_i_c;
     o_.ekf.gravity_w = imu.gravity_w;
     o_.align.q_i_c = imu.q_i_c;
     o_.align.p_i_c = imu.p_i_c;
     o_.align.gravity_w = imu.gravity_w;
     o_.align.imu = imu.noise;
     q_i_c_ = imu.q_i_c;
+    p_i_c_ = imu.p_i_c;
     o_.validate();
     ekf_ = fusion::Ekf(o_.ekf);
     imu_only_ = ekf_;
@@ -339,7 +340,7 @@ class Vio {
 
   // The camera pose of a filter state (the state's own q_i_c estimate).
   eval::Pose camera(const fusion::NominalState& x, int64_t t_ns) const {
-    return eval::Pose{t_ns, x.p_w_i + x.q_w_i * o_.ekf.p_i_c, (x.q_w_i * x.q_i_c).normalized()};
+    return eval::Pose{t_ns, x.p_w_i + x.q_w_i * x.p_i_c, (x.q_w_i * x.q_i_c).normalized()};
   }
 
   void propagate(const fusion::ImuSample& s) {
@@ -411,6 +412,7 @@ class Vio {
     x.q_w_i = g.q_w_i;
     x.b_g = g.b_g;
     x.q_i_c = q_i_c_;
+    x.p_i_c = p_i_c_;
     still_window_s_ = seconds(still_.back().t_ns - still_.front().t_ns);
     start(x, still_covariance(g, still_window_s_), VioInit::Still);
   }
@@ -427,8 +429,8 @@ class Vio {
   // as the body turns, as it does in reality. Added: the tilt left by the
   // accelerometer noise over the window, and the yaw (the gauge) about u.
   // The gyro bias is the mean rate, known to its noise over the window.
-  Matrix25d still_covariance(const fusion::GravityAlignment& g, double window_s) const {
-    Matrix25d P = base_covariance();
+  MatrixEd still_covariance(const fusion::GravityAlignment& g, double window_s) const {
+    MatrixEd P = base_covariance();
     const Vector3d f = g.q_w_i.conjugate() * (-o_.ekf.gravity_w);
     const Vector3d u = f.normalized();
     const Eigen::Matrix3d A = fusion::skew(u) / f.norm();
@@ -449,15 +451,16 @@ class Vio {
   }
 
   // Biases, extrinsic rotation and the (unused until fitted) vision block.
-  Matrix25d base_covariance() const {
-    Matrix25d P = Matrix25d::Identity();
+  MatrixEd base_covariance() const {
+    MatrixEd P = MatrixEd::Identity();
     P.block<3, 3>(ErrorIndex::b_g, ErrorIndex::b_g) *= sq(o_.gyro_bias_sigma);
     P.block<3, 3>(ErrorIndex::b_a, ErrorIndex::b_a) *= sq(o_.acc_bias_sigma);
     P.block<3, 3>(ErrorIndex::theta_ic, ErrorIndex::theta_ic) *= sq(o_.extrinsic_rotation_sigma);
+    P.block<3, 3>(ErrorIndex::p_ic, ErrorIndex::p_ic) *= sq(o_.extrinsic_translation_sigma);
     return P;
   }
 
-  void start(const fusion::NominalState& x, const Matrix25d& P, VioInit how) {
+  void start(const fusion::NominalState& x, const MatrixEd& P, VioInit how) {
     if (ekf_.initialize(x, P) != fusion::InitStatus::Ok) {
       ++w_.filter_failures;
       return;
@@ -633,7 +636,7 @@ class Vio {
     const double rel = std::sqrt(res / (3.0 * static_cast<double>(dv.size()) - 1.0) / den) / lambda;
     if (!std::isfinite(rel) || rel > o_.scale_max_rel_sigma) return trim_scale();
     fusion::NominalState x = ekf_.state();
-    Matrix25d P = ekf_.covariance();
+    MatrixEd P = ekf_.covariance();
     x.lambda = lambda;
     P.row(ErrorIndex::lambda).setZero();
     P.col(ErrorIndex::lambda).setZero();
@@ -651,7 +654,7 @@ class Vio {
   bool resume_scale() {
     ++w_.scale_refit_fallbacks;
     const fusion::NominalState x = ekf_.state();
-    Matrix25d P = ekf_.covariance();
+    MatrixEd P = ekf_.covariance();
     const double var = sq(o_.scale_refit_fallback_rel_sigma * x.lambda);
     // Raising a diagonal entry keeps P positive definite.
     P(ErrorIndex::lambda, ErrorIndex::lambda) = std::max(P(ErrorIndex::lambda, ErrorIndex::lambda), var);
@@ -671,10 +674,10 @@ class Vio {
   // Absolute mode: the vision frame placed so that the filter predicts the
   // current VO pose exactly; its position and yaw are the gauge (anchored),
   // its roll and pitch keep the filter's attitude uncertainty.
-  void anchor_vision(const VoPose& cur, fusion::NominalState* x, Matrix25d* P) const {
+  void anchor_vision(const VoPose& cur, fusion::NominalState* x, MatrixEd* P) const {
     const Quaterniond q_w_c = (x->q_w_i * x->q_i_c).normalized();
     x->q_w_v = (q_w_c * cur.q.conjugate()).normalized();
-    x->p_w_v = x->p_w_i + x->q_w_i * o_.ekf.p_i_c - x->q_w_v * (cur.p / x->lambda);
+    x->p_w_v = x->p_w_i + x->q_w_i * x->p_i_c - x->q_w_v * (cur.p / x->lambda);
     for (int b : {ErrorIndex::p_wv, ErrorIndex::theta_wv}) {
       P->middleRows(b, 3).setZero();
       P->middleCols(b, 3).setZero();
@@ -717,7 +720,7 @@ class Vio {
         align_.erase(align_.begin());
       return;
     }
-    Matrix25d P = base_covariance();
+    MatrixEd P = base_covariance();
     P.block<3, 3>(ErrorIndex::p, ErrorIndex::p) = 1e-6 * Eigen::Matrix3d::Identity();
     P.block<3, 3>(ErrorIndex::v, ErrorIndex::v) = sq(std::max(a.v_sigma, o_.still_velocity_sigma)) * Eigen::Matrix3d::Identity();
     P.block<3, 3>(ErrorIndex::theta, ErrorIndex::theta) =
@@ -741,7 +744,7 @@ class Vio {
     to_frame_time(now);
     if (o_.mode == VioMode::Absolute) {
       fusion::NominalState x = ekf_.state();
-      Matrix25d Pn = ekf_.covariance();
+      MatrixEd Pn = ekf_.covariance();
       anchor_vision(cur, &x, &Pn);
       if (ekf_.initialize(x, Pn) != fusion::InitStatus::Ok) ++w_.filter_failures;
     }
@@ -754,6 +757,7 @@ class Vio {
   VioWarnings w_;
   ImuScreen screen_;
   Quaterniond q_i_c_;
+  Vector3d p_i_c_ = Vector3d::Zero();  // m, camera in IMU (the source's calibration)
   fusion::Ekf ekf_, imu_only_;
   bool running_ = false, fusing_ = false, init_tried_still_ = false;
   VioInit init_ = VioInit::None;

@@ -165,6 +165,8 @@ struct VioRunOptions {
   double gyro_bias_sigma = 0.003;      // rad/s, moving start
   double acc_bias_sigma = 0.05;        // m/s^2, both starts (not separable from tilt while still)
   double extrinsic_rotation_sigma = 0.002;  // rad, q_i_c (calibrated)
+  // m, p_i_c's prior when ekf.estimate_p_i_c (else it is held at the source's calibration)
+  double extrinsic_translation_sigma = 0.02;
   fusion::ViAlignOptions align = bitvo_align_options();  // moving start; extrinsics, IMU noise and gravity are the source's
   ImuCheckOptions imu_check;
   // Injected faults on BIT-VO's poses before the filter sees them (pipeline/faults.hpp;
