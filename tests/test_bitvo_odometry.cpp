@@ -50,11 +50,11 @@ struct Run {
   double length = 0;
 };
 
-Run run_suite(const std::string& name, double duration) {
+Run run_suite(const std::string& name, double duration, const bitvo::OdometryOptions& opt = {}) {
   sim::SequenceOptions so;
   so.duration_s = duration;
   sim::Sequence seq(sim::path_from_spec(name), so);
-  bitvo::Odometry vo;
+  bitvo::Odometry vo(opt);
   sim::SimFrame f;
   Run r;
   Eigen::Vector3d last = Eigen::Vector3d::Zero();
@@ -89,6 +89,33 @@ TEST_CASE("odometry: tracks a simulated straight walk (software front end)", "[b
   CHECK(e.ate_trans_m.rmse < 0.06 * r.length);
   CHECK(r.lost == 0);
   CHECK(r.maps == 1);
+}
+
+// A monocular map's unit is arbitrary, and over minutes BIT-VO's scale drifts
+// by orders of magnitude (docs/bitvo.md); fixed depth limits in map units
+// (triangulation's 1e-3 to 1e3) then refused every new point, and a run of
+// `curve` lost its map for good after 130 s. The same frames with the map in
+// other units must give the same trajectory in those units.
+TEST_CASE("odometry: the map's unit changes nothing but the unit", "[bitvo][odometry]") {
+  const Run ref = run_suite("C", 3.5);
+  REQUIRE(ref.est.size() > 200);
+  for (const double unit : {std::ldexp(1.0, -17), std::ldexp(1.0, 17)}) {  // powers of 2: exact rescaling
+    bitvo::OdometryOptions o;
+    o.first_map_depth = unit;
+    const Run r = run_suite("C", 3.5, o);
+    INFO("first_map_depth " << unit);
+    REQUIRE(r.est.size() == ref.est.size());
+    CHECK(r.lost == ref.lost);
+    CHECK(r.maps == ref.maps);
+    double worst = 0, extent = 0;
+    for (size_t i = 0; i < r.est.size(); ++i) {
+      REQUIRE(r.est[i].t_ns == ref.est[i].t_ns);
+      worst = std::max(worst, (r.est[i].p_w_b / unit - ref.est[i].p_w_b).norm());
+      extent = std::max(extent, ref.est[i].p_w_b.norm());
+    }
+    INFO("worst position difference " << worst << " of an extent of " << extent << " (map units of the reference)");
+    CHECK(worst < 1e-9 * extent);
+  }
 }
 
 TEST_CASE("odometry: bad frames and stamps give a status, never NaN", "[bitvo][odometry]") {

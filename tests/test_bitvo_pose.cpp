@@ -615,6 +615,33 @@ TEST_CASE("pose: covariance equals ceres::Covariance of an autodiff problem, con
   REQUIRE(max_abs(res.covariance - raw) > 0.1 * max_abs(ref));
 }
 
+// A monocular map's unit is arbitrary and drifts by orders of magnitude over
+// minutes: the covariance must scale with it (translation rows and columns by
+// the unit), not be refused as ill-conditioned when the map is tiny or huge.
+TEST_CASE("pose: the covariance follows the map's unit", "[bitvo][pose]") {
+  std::mt19937_64 rng(5);
+  const bitvo::SE3 T = test_pose();
+  const auto p = make_points(T, 80, rng);
+  const auto xn = observe(T, p, rng, 1.0);
+  Mat6 ref;
+  REQUIRE(bitvo::pose_covariance(p, xn, {}, T, kFx, kFy, 1.0, 1e-6, &ref));
+  for (const double unit : {1e-7, 1e7}) {
+    std::vector<Eigen::Vector3d> q;
+    for (const Eigen::Vector3d& x : p) q.push_back(unit * x);
+    Mat6 c;
+    INFO("unit " << unit);
+    REQUIRE(bitvo::pose_covariance(q, xn, {}, bitvo::SE3{T.q, unit * T.p}, kFx, kFy, 1.0, 1e-6 * unit, &c));
+    Eigen::Matrix<double, 6, 1> d = Eigen::Matrix<double, 6, 1>::Ones();
+    d.head<3>().setConstant(unit);
+    const Mat6 expect = d.asDiagonal() * ref * d.asDiagonal();
+    for (int i = 0; i < 6; ++i)
+      for (int j = 0; j < 6; ++j) {
+        INFO("entry " << i << ", " << j);
+        REQUIRE(std::abs(c(i, j) - expect(i, j)) <= 1e-7 * std::sqrt(expect(i, i) * expect(j, j)));
+      }
+  }
+}
+
 TEST_CASE("pose: 20 % gross outliers are rejected", "[bitvo][pose]") {
   std::mt19937_64 rng(99);
   const bitvo::SE3 T = test_pose();

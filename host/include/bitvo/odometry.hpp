@@ -71,6 +71,8 @@ struct OdometryOptions {
     return m;
   }();
   double wide_radius_px = 12.0;        // px, retry radius when fewer than 2 min_inliers map matches
+  // The depth limits of pose, triangulation and ba (min_depth, max_depth) are
+  // in units of the map's median scene depth, not of the map.
   PoseOptions pose;
   InitOptions init;
   TriangulationOptions triangulation = [] {
@@ -102,6 +104,9 @@ struct OdometryOptions {
   int kf_max_frames = 20;              // keyframe at least every this many frames, >= 1
   int ba_window = 12;                  // keyframes kept and bundle-adjusted, >= 3
   int max_map_points = 2000;           // oldest points are dropped beyond it, >= 50
+  // Map units: the median scene depth the first map is scaled to (later maps
+  // continue the previous one's scale), > 0. Only the unit of the output.
+  double first_map_depth = 1.0;
   int point_max_misses = 8;            // consecutive frames a visible point may go unmatched, >= 1
   int track_max_misses = 5;            // consecutive frames a track may go unmatched (FAST flickers), >= 0
   // Unmapped tracks kept, >= 1. Tracks that never gain parallax fill the list;
@@ -195,6 +200,7 @@ class Odometry {
   SE3 predict(int64_t t_ns) const;
   void compact_points();
   void lost(FrameStats& s, const SE3& T_pred);
+  void set_kf_depth(double d);  // and unit_ when kf_depth_ has left its band
 
   OdometryOptions opt_;
   std::vector<Eigen::Vector2d> xn_table_;  // per pixel (row-major), undistorted normalised
@@ -212,7 +218,7 @@ class Odometry {
   int64_t t_frame_ns_ = 0;  // stamp of the frame being processed
   InitStatus last_init_status_ = InitStatus::TooFewMatches;
   SE3 anchor_;              // pose of the next map's first camera
-  double anchor_scale_ = 1; // scene depth the next map is scaled to
+  double anchor_scale_;     // scene depth the next map is scaled to
   // Map.
   std::vector<Point> points_;
   std::vector<Track> tracks_;
@@ -221,7 +227,16 @@ class Odometry {
   std::vector<uint8_t> kp_taken_;  // current keypoints claimed by a map point or a track
   int inliers_at_kf_ = 0;
   int64_t last_kf_frame_ = 0;
-  double kf_depth_ = 1.0;  // median scene depth at the last keyframe, map units
+  double kf_depth_ = 0;  // median scene depth at the last keyframe, map units (0: none yet)
+  // A power of 2 within a factor 16 of kf_depth_. A monocular map's unit is arbitrary and
+  // its scale drifts (docs/bitvo.md), so nothing may depend on it: pose,
+  // triangulation and bundle adjustment are solved in units of unit_ (Ceres'
+  // tolerances and trust region, the DLT's algebraic error and the options'
+  // depth limits are not unit-free). A power of 2 rescales exactly, so maps in
+  // units 2^k apart give the same bits. With limits in map units every new
+  // point was refused once the map had shrunk to their size, and a run of
+  // `curve` lost its map for good after 130 s.
+  double unit_ = 1;
   // Motion model.
   bool have_velocity_ = false;
   SE3 T_last_;              // last tracked pose

@@ -13,6 +13,11 @@ namespace {
 constexpr double kDeg = 3.14159265358979323846 / 180.0;
 constexpr double kMaskOut = std::numeric_limits<double>::quiet_NaN();  // matcher: takes part in nothing
 
+// unit_ is chosen again only once the scene depth has drifted this far from
+// it: any unit near the scene depth conditions the solvers, and each change
+// perturbs their rounding, which a chaotic tracker amplifies.
+constexpr double kUnitBand = 16;
+
 bool finite_cov(const Eigen::Matrix<double, 6, 6>& c) { return c.allFinite() && c.diagonal().minCoeff() > 0; }
 
 }  // namespace
@@ -37,6 +42,7 @@ void OdometryOptions::validate() const {
   need(wide_radius_px >= match.radius_px && wide_radius_px <= 64, "wide_radius_px must be in [match.radius_px, 64]");
   need(min_inliers >= 6, "min_inliers must be >= 6");
   need(max_lost_frames >= 1, "max_lost_frames must be >= 1");
+  need(first_map_depth > 0 && std::isfinite(first_map_depth), "first_map_depth must be > 0");
   need(init_every_frames >= 1, "init_every_frames must be >= 1");
   need(init_max_frames >= 2, "init_max_frames must be >= 2");
   need(new_point_min_parallax_deg > 0 && new_point_min_parallax_deg < 90, "new_point_min_parallax_deg must be in (0, 90)");
@@ -61,8 +67,10 @@ void OdometryOptions::validate() const {
   ba.validate();
 }
 
-Odometry::Odometry(const OdometryOptions& o) : opt_(o) {
+Odometry::Odometry(const OdometryOptions& o)
+    : opt_(o), anchor_scale_(o.first_map_depth) {
   opt_.validate();
+  set_kf_depth(opt_.first_map_depth);
   const double fx = opt_.camera.fx, fy = opt_.camera.fy;
   opt_.pose.fx = opt_.init.fx = opt_.triangulation.fx = opt_.ba.fx = fx;
   opt_.pose.fy = opt_.init.fy = opt_.triangulation.fy = opt_.ba.fy = fy;
@@ -219,14 +227,14 @@ void Odometry::try_initialize(FrameStats& s) {
   t_last_ns_ = t_frame_ns_;
   inliers_at_kf_ = static_cast<int>(P.size());
   last_kf_frame_ = frame_;
-  kf_depth_ = median_depth(T1);
+  set_kf_depth(median_depth(T1));
   s.status = TrackingStatus::Initialized;
   s.pose_valid = true;
   s.T_v_c = T1;
   s.inliers = static_cast<int>(P.size());
   Eigen::Matrix<double, 6, 6> cov;
   if (pose_covariance(P, X, std::vector<uint8_t>(P.size(), 1), T1, opt_.pose.fx, opt_.pose.fy, opt_.pose.pixel_sigma_px,
-                      opt_.pose.min_depth, &cov))
+                      opt_.pose.min_depth * unit_, &cov))
     s.covariance = cov;
   tracks_.clear();
   spawn_tracks(used);
@@ -258,13 +266,17 @@ void Odometry::track(FrameStats& s) {
     if (m2.size() > m.size()) m = std::move(m2);
   }
   s.map_matches = static_cast<int>(m.size());
+  const double u = unit_;  // solved in units of the scene depth (see unit_)
   std::vector<Eigen::Vector3d> P;
   std::vector<Eigen::Vector2d> X;
   for (const Match& x : m) {
-    P.push_back(points_[static_cast<size_t>(qpt[static_cast<size_t>(x.query)])].p_v);
+    P.push_back(points_[static_cast<size_t>(qpt[static_cast<size_t>(x.query)])].p_v / u);
     X.push_back(kp_xn_[static_cast<size_t>(x.train)]);
   }
-  const PoseResult pr = optimize_pose(P, X, T_pred, opt_.pose);
+  PoseResult pr = optimize_pose(P, X, SE3{T_pred.q, T_pred.p / u}, opt_.pose);
+  pr.T_v_c.p *= u;
+  pr.covariance.topRows<3>() *= u;  // [dp; dtheta]: dp is in units of u
+  pr.covariance.leftCols<3>() *= u;
   const bool ok = (pr.status == PoseStatus::Ok || pr.status == PoseStatus::NotConverged) && pr.inliers >= opt_.min_inliers &&
                   finite_cov(pr.covariance) && pr.T_v_c.p.allFinite() && pr.T_v_c.q.coeffs().allFinite();
   // Every projected point is a chance to be seen: count misses, reset on inlier matches.
@@ -315,7 +327,7 @@ void Odometry::track(FrameStats& s) {
   s.track_matches = update_tracks(used);
 
   const double share = inliers_at_kf_ > 0 ? static_cast<double>(pr.inliers) / inliers_at_kf_ : 0.0;
-  const double baseline = (pr.T_v_c.p - kfs_.back().T_v_c.p).norm() / std::max(1e-9, kf_depth_);
+  const double baseline = (pr.T_v_c.p - kfs_.back().T_v_c.p).norm() / kf_depth_;
   if (share < opt_.kf_min_tracked_share || baseline > opt_.kf_baseline_ratio || frame_ - last_kf_frame_ >= opt_.kf_max_frames)
     add_keyframe(pr.T_v_c, inlier_pairs, s);
 }
@@ -420,6 +432,7 @@ void Odometry::promote_tracks(FrameStats& s) {
   for (Track& t : tracks_) std::erase_if(t.kf_obs, [oldest](const auto& o) { return o.first < oldest; });
   const double min_deg = s.inliers < opt_.starving_inliers ? opt_.starving_parallax_deg : opt_.new_point_min_parallax_deg;
   const double cos_min = std::cos(min_deg * kDeg);
+  const double u = unit_;
   std::vector<Track> keep;
   keep.reserve(tracks_.size());
   std::vector<SE3> poses;
@@ -436,7 +449,7 @@ void Odometry::promote_tracks(FrameStats& s) {
     ids.clear();
     for (const auto& [id, xn] : t.kf_obs)
       if (const Keyframe* k = keyframe_by_id(id)) {
-        poses.push_back(k->T_v_c);
+        poses.push_back(SE3{k->T_v_c.q, k->T_v_c.p / u});  // in units of the scene depth (see unit_)
         xns.push_back(xn);
         ids.push_back(id);
       }
@@ -462,7 +475,7 @@ void Odometry::promote_tracks(FrameStats& s) {
       continue;
     }
     Point np;
-    np.p_v = p;
+    np.p_v = p * u;
     np.desc = t.desc;
     np.last_frame = frame_;
     const int pid = static_cast<int>(points_.size());
@@ -495,25 +508,26 @@ void Odometry::add_keyframe(const SE3& T, const std::vector<std::pair<int, int>>
   s.keyframe = true;
   inliers_at_kf_ = s.inliers;
   last_kf_frame_ = frame_;
-  kf_depth_ = median_depth(kfs_.back().T_v_c);
+  set_kf_depth(median_depth(kfs_.back().T_v_c));
   compact_points();
 }
 
 void Odometry::local_ba() {
   if (kfs_.size() < 3) return;
+  const double u = unit_;
   std::vector<BAKeyframe> bk;
   std::vector<int> pt_index(points_.size(), -1);
   std::vector<BAPoint> bp;
   std::vector<int> bp_id;
   std::vector<BAObservation> obs;
   for (size_t k = 0; k < kfs_.size(); ++k) {
-    bk.push_back(BAKeyframe{kfs_[k].T_v_c, k < 2});  // two fixed keyframes hold the gauge and the scale
+    bk.push_back(BAKeyframe{SE3{kfs_[k].T_v_c.q, kfs_[k].T_v_c.p / u}, k < 2});  // two fixed keyframes hold the gauge and the scale
     for (const auto& [pt, xn] : kfs_[k].obs) {
       if (pt < 0 || static_cast<size_t>(pt) >= points_.size() || !points_[static_cast<size_t>(pt)].alive) continue;
       int& idx = pt_index[static_cast<size_t>(pt)];
       if (idx < 0) {
         idx = static_cast<int>(bp.size());
-        bp.push_back(BAPoint{points_[static_cast<size_t>(pt)].p_v, false});
+        bp.push_back(BAPoint{points_[static_cast<size_t>(pt)].p_v / u, false});
         bp_id.push_back(pt);
       }
       obs.push_back(BAObservation{static_cast<int>(k), idx, xn});
@@ -527,7 +541,7 @@ void Odometry::local_ba() {
   for (size_t j = 0; j < bp.size(); ++j) bp[j].fixed = nobs[j] < 2;
   const BAResult r = bundle_adjust(bk, bp, obs, opt_.ba);
   if (r.status != BAStatus::Ok && r.status != BAStatus::BudgetReached) return;
-  for (size_t k = 0; k < kfs_.size(); ++k) kfs_[k].T_v_c = bk[k].T_v_c;
+  for (size_t k = 0; k < kfs_.size(); ++k) kfs_[k].T_v_c = SE3{bk[k].T_v_c.q, bk[k].T_v_c.p * u};
   std::vector<int> bad(bp.size(), 0), seen(bp.size(), 0);
   for (size_t i = 0; i < obs.size(); ++i) {
     ++seen[static_cast<size_t>(obs[i].point)];
@@ -539,8 +553,15 @@ void Odometry::local_ba() {
       p.alive = false;  // mostly inconsistent with the keyframes: culled
       continue;
     }
-    p.p_v = bp[j].p_v;
+    p.p_v = bp[j].p_v * u;
   }
+}
+
+void Odometry::set_kf_depth(double d) {
+  if (!(d > 0) || !std::isfinite(d)) return;  // median_depth() never gives one; kept as it was
+  const bool first = kf_depth_ == 0;
+  kf_depth_ = d;
+  if (first || d > kUnitBand * unit_ || d * kUnitBand < unit_) unit_ = std::exp2(std::round(std::log2(d)));
 }
 
 double Odometry::median_depth(const SE3& T) const {

@@ -168,22 +168,31 @@ bool pose_covariance(const std::vector<Eigen::Vector3d>& p_v, const std::vector<
   Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
   int n = 0;
   Eigen::Matrix<double, 2, 6> J;
+  std::vector<double> depth;
   for (size_t i = 0; i < p_v.size(); ++i) {
     if (!use.empty() && !use[i]) continue;
     if (!residual_px(Rt, T_v_c.p, p_v[i], xn[i], fx, fy, min_depth, nullptr, &J, nullptr)) continue;
     H.noalias() += J.transpose() * J;
+    depth.push_back((Rt * (p_v[i] - T_v_c.p)).z());
     ++n;
   }
   if (n < 3) return false;
   H /= sigma_px * sigma_px;
   if (!H.allFinite()) return false;
+  // Translation in units of the median depth, so that the conditioning test
+  // below does not depend on the map's arbitrary unit: H^-1 = D (D H D)^-1 D.
+  std::nth_element(depth.begin(), depth.begin() + static_cast<std::ptrdiff_t>(depth.size() / 2), depth.end());
+  Eigen::Matrix<double, 6, 1> d = Eigen::Matrix<double, 6, 1>::Ones();
+  d.head<3>().setConstant(depth[depth.size() / 2]);
+  const Eigen::Matrix<double, 6, 6> Hs = d.asDiagonal() * H * d.asDiagonal();
   // Eigen-decomposition rather than LLT: it also measures how close to singular
   // H is, and V diag(1/lambda) V^T is symmetric by construction.
-  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 6, 6>> es(H);
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 6, 6>> es(Hs);
   if (es.info() != Eigen::Success) return false;
   const Eigen::Matrix<double, 6, 1> lam = es.eigenvalues();  // ascending
   if (!(lam(0) > 0) || !(lam(0) > 1e-12 * lam(5))) return false;
-  const Eigen::Matrix<double, 6, 6> C = es.eigenvectors() * lam.cwiseInverse().asDiagonal() * es.eigenvectors().transpose();
+  const Eigen::Matrix<double, 6, 6> Cs = es.eigenvectors() * lam.cwiseInverse().asDiagonal() * es.eigenvectors().transpose();
+  const Eigen::Matrix<double, 6, 6> C = d.asDiagonal() * Cs * d.asDiagonal();
   if (!C.allFinite()) return false;
   *cov = 0.5 * (C + C.transpose());
   return true;
