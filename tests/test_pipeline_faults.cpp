@@ -377,6 +377,12 @@ TEST_CASE("Fault options: validate() names the field", "[pipeline][faults]") {
   r.vo_faults.scale_step_factor = 0;
   CHECK_THROWS_WITH(r.validate(), Catch::Contains("scale_step_factor"));
   r = {};
+  r.vo_faults.p_i_c_error.y() = std::numeric_limits<double>::infinity();
+  CHECK_THROWS_WITH(r.validate(), Catch::Contains("p_i_c_error"));
+  r = {};
+  r.vo_faults.p_i_c_error.y() = 0.01;
+  CHECK(r.vo_faults.any());
+  r = {};
   r.scale_refit_outliers = -1;
   CHECK_THROWS_WITH(r.validate(), Catch::Contains("scale_refit_outliers"));
   r = {};

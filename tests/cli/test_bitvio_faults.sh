@@ -18,10 +18,12 @@ CHECKS=0
 run "$BITVIO" run C --duration 3.6 --out "$T/r" --no-progress --no-plots \
   --drop-frames 0.05 --frame-burst 2:10 --frame-reorder 0.01 --frame-jitter-us 100 \
   --imu-gap 2.5013:0.1 --imu-spikes 0.01 --imu-spike-size 120:12 --imu-jitter-us 50 --imu-reorder 0.01 \
-  --vo-blackout 2.8:0.3 --vo-outliers 0.05 --vo-outlier-size 0.3:10 --vo-scale-step 3:0.5 --corrupt-images 0.02:noise --fault-seed 7
+  --vo-blackout 2.8:0.3 --vo-outliers 0.05 --vo-outlier-size 0.3:10 --vo-scale-step 3:0.5 --corrupt-images 0.02:noise --fault-seed 7 \
+  --p-i-c-error 0.01:-0.02:0.03 --estimate-p-i-c
 expect_eq "faulted run exit code" "$RC" 0
 expect_contains "stdout fault line" "$OUT" "C faults: injected"
 expect_contains "stdout fault line: seen" "$OUT" "; seen "
+expect_contains "stdout fault line: miscalibration" "$OUT" "camera-in-IMU translation off by 3.74 cm"
 R="$T/r/report.json"
 O=fault_options
 expect_eq "seed" "$(jget "$R" $O.seed)" 7
@@ -31,6 +33,19 @@ expect_eq "corruption kind" "$(jget "$R" $O.corrupt_kind)" noise
 expect_eq "blackout" "$(jget "$R" $O.vo_blackout.duration_s)" 0.3
 expect_eq "outlier size" "$(jget "$R" $O.vo_outlier_deg)" 10
 expect_eq "scale step" "$(jget "$R" $O.vo_scale_step_factor)" 0.5
+expect_eq "p_i_c error" "$(jget "$R" $O.p_i_c_error_m.1)" -0.02
+# The filter is given the simulator's calibration (0.006, 0.04, 0.07) m plus
+# the error, and estimates p_i_c from it: its sigma shrinks from the 2-cm prior.
+V=sequences.0.bitvio
+CHECKS=$((CHECKS + 1))
+awk -v x="$(jget "$R" $V.p_i_c_calibration.0)" -v z="$(jget "$R" $V.p_i_c_calibration.2)" \
+  'BEGIN { exit !(x > 0.01599 && x < 0.01601 && z > 0.09999 && z < 0.10001) }' ||
+  fail "p_i_c given to the filter: $(jget "$R" $V.p_i_c_calibration.0), $(jget "$R" $V.p_i_c_calibration.2); expected 0.016, 0.1"
+for k in 0 1 2; do
+  CHECKS=$((CHECKS + 1))
+  awk -v s="$(jget "$R" $V.p_i_c_sigma_final.$k)" 'BEGIN { exit !(s > 0 && s < 0.02) }' ||
+    fail "p_i_c sigma $k: $(jget "$R" $V.p_i_c_sigma_final.$k), expected in (0, 0.02)"
+done
 CHECKS=$((CHECKS + 1))
 awk -v a="$(jget "$R" $O.frame_jitter_s)" 'BEGIN { exit !(a == 1e-4) }' || fail "frame jitter: $(jget "$R" $O.frame_jitter_s) s, expected 1e-4"
 I=sequences.0.faults.injected
@@ -116,6 +131,9 @@ expect_error "scale refit timeout" "scale_refit_timeout_s" -- "$BITVIO" run C --
 expect_error "output smoothing" "output_smoothing_s" -- "$BITVIO" run C --smoothing -1
 expect_error "still window" "still_max_window_s" -- "$BITVIO" run C --still-max-window 0.1
 expect_error "relative scale sigma" "relative_scale_sigma" -- "$BITVIO" run C --relative-scale-sigma -0.1
+expect_error "p_i_c error form" "--p-i-c-error" "X:Y:Z" -- "$BITVIO" run C --p-i-c-error 0.01:0.02
+expect_error "p_i_c error value" "--p-i-c-error" "X:Y:Z" -- "$BITVIO" run C --p-i-c-error 0.01:nan:0
+expect_error "extrinsic sigma" "extrinsic_translation_sigma" -- "$BITVIO" run C --estimate-p-i-c --extrinsic-sigma 0
 expect_error "corruption kind" "--corrupt-images" "fog" -- "$BITVIO" run C --corrupt-images 0.1:fog
 expect_error "corruption share" "--corrupt-images" "corrupt_share" -- "$BITVIO" run C --corrupt-images 1.1
 expect_error "fault seed" "--fault-seed" -- "$BITVIO" run C --fault-seed many

@@ -129,6 +129,12 @@ Json warnings_json(const pipeline::VioWarnings& w) {
 
 using Count = unsigned long long;
 
+Json vec3_json(const Eigen::Vector3d& v) {
+  Json a = Json::array();
+  for (int k = 0; k < 3; ++k) a.push(v[k]);
+  return a;
+}
+
 // What was injected into one sequence and how the pipeline reacted (docs/reliability.md).
 Json faults_json(const pipeline::SourceFaultCounts& c, const pipeline::VioRunResult& r) {
   Json in = Json::object();
@@ -174,7 +180,8 @@ Json faults_json(const pipeline::SourceFaultCounts& c, const pipeline::VioRunRes
 }
 
 // One line: the non-zero counts of faults_json.
-std::string faults_line(const std::string& name, const pipeline::SourceFaultCounts& c, const pipeline::VioRunResult& r) {
+std::string faults_line(const std::string& name, const pipeline::SourceFaultCounts& c, const pipeline::VioRunResult& r,
+                        const pipeline::VoFaultOptions& vo) {
   std::string injected, seen;
   auto add = [](std::string& s, size_t n, const char* what) {
     if (n == 0) return;
@@ -192,6 +199,9 @@ std::string faults_line(const std::string& name, const pipeline::SourceFaultCoun
   add(injected, r.vo_faults.blacked_out, "VO poses withheld");
   add(injected, r.vo_faults.outliers, "VO outliers");
   add(injected, r.vo_faults.scaled, "VO poses scaled");
+  if (!vo.p_i_c_error.isZero(0))
+    injected += (injected.empty() ? "" : ", ") + std::string("camera-in-IMU translation off by ") +
+                std::to_string(vo.p_i_c_error.norm() * 100).substr(0, 4) + " cm";
   const pipeline::VioWarnings& w = r.warnings;
   add(seen, r.vo.lost, "BIT-VO lost");
   add(seen, r.vo.bad_frames, "bad frames");
@@ -243,6 +253,7 @@ Json fault_options_json(const pipeline::SourceFaultOptions& s, const pipeline::V
   j.set("vo_outlier_deg", v.outlier_deg);
   j.set("vo_scale_step_s", v.scale_step_s);
   j.set("vo_scale_step_factor", v.scale_step_factor);
+  j.set("p_i_c_error_m", vec3_json(v.p_i_c_error));
   return j;
 }
 
@@ -279,6 +290,9 @@ Json sequence_json(const std::string& name, const pipeline::VioRunResult& r, con
   vio.set("fusion_start_s", r.fusion_start_s);
   vio.set("lambda_initial", r.lambda_initial);
   vio.set("lambda_final", r.lambda_final);
+  vio.set("p_i_c_calibration", vec3_json(r.p_i_c_calibration));  // m, camera in IMU, as given to the filter
+  vio.set("p_i_c_final", vec3_json(r.p_i_c_final));
+  vio.set("p_i_c_sigma_final", vec3_json(r.p_i_c_sigma_final));
   if (r.align_status) vio.set("alignment", fusion::to_string(*r.align_status));
   vio.set("realignments", static_cast<unsigned long long>(r.realignments));
   j.set("bitvio", std::move(vio));
@@ -463,6 +477,10 @@ void make_faults(const FaultArgs& a, pipeline::SourceFaultOptions* so, pipeline:
       o.scale_step_factor = n[1];
     });
   }
+  if (!a.p_i_c_error.empty()) {
+    const std::vector<double> n = numbers("--p-i-c-error", a.p_i_c_error, 3, 3, "X:Y:Z (metres, IMU frame)");
+    apply("--p-i-c-error", vo, [&](VO& o) { o.p_i_c_error = Eigen::Vector3d(n[0], n[1], n[2]); });
+  }
   so->validate();
   vo->validate();
 }
@@ -499,6 +517,11 @@ void add_run_options(CLI::App* c, RunArgs& a) {
   c->add_option("--relative-scale-sigma", a.relative_scale_sigma,
                 "relative sigma of BIT-VO's scale error along each relative translation; 0: none (default " +
                     std::to_string(a.relative_scale_sigma) + ")");
+  c->add_flag("--estimate-p-i-c", a.estimate_p_i_c,
+              "estimate the camera-in-IMU translation in the filter, from the calibration as prior (default: held)");
+  c->add_option("--extrinsic-sigma", a.extrinsic_sigma,
+                "m: sigma of the camera-in-IMU translation's prior per axis, with --estimate-p-i-c (default " +
+                    std::to_string(a.extrinsic_sigma) + ")");
   c->add_option("--still-max-window", a.still_max_window,
                 "s: a still start averages the IMU until the motion begins, at most this long; 0.3: a fixed "
                 "0.3 s window (default " + std::to_string(a.still_max_window) + ")");
@@ -536,6 +559,10 @@ void add_run_options(CLI::App* c, RunArgs& a) {
                 "BIT-VO's positions scaled by FACTOR from T s on, within that map (a scale collapse)")
       ->type_name("T:FACTOR")
       ->group(g);
+  c->add_option("--p-i-c-error", f.p_i_c_error,
+                "m, IMU frame: added to the camera-in-IMU translation the filter is given (a miscalibration)")
+      ->type_name("X:Y:Z")
+      ->group(g);
   c->add_option("--corrupt-images", f.corrupt_images, "share of images corrupted, and how (default block)")
       ->type_name("SHARE[:block|noise|black]")
       ->group(g);
@@ -557,6 +584,8 @@ int cmd_run(const RunArgs& a) {
   o.scale_refit_ratio = a.scale_refit_ratio;
   o.output_smoothing_s = a.output_smoothing;
   o.still_max_window_s = a.still_max_window;
+  o.ekf.estimate_p_i_c = a.estimate_p_i_c;
+  o.extrinsic_translation_sigma = a.extrinsic_sigma;
   o.keep_series = !a.out.empty() && !a.no_plots;  // only the plots draw them
   pipeline::SourceFaultOptions source_faults;
   make_faults(a.faults, &source_faults, &o.vo_faults);
@@ -594,7 +623,7 @@ int cmd_run(const RunArgs& a) {
     if (!a.out.empty()) write_outputs(fs::path(a.out) / name, name, r, !a.no_plots);
     const pipeline::SourceFaultCounts counts = src->counts();
     seqs.push(sequence_json(name, r, counts));
-    if (faulty) fault_lines.push_back(faults_line(name, counts, r));
+    if (faulty) fault_lines.push_back(faults_line(name, counts, r, o.vo_faults));
     keep_statistics(&r);
     done.emplace_back(name, std::move(r));
   }

@@ -33,6 +33,7 @@ struct FaultArgs {
   double vo_outliers = 0;         // share of BIT-VO poses perturbed
   std::string vo_outlier_size;    // M:DEG
   std::string vo_scale_step;      // T:FACTOR: BIT-VO's positions scaled by FACTOR from T s (within that map)
+  std::string p_i_c_error;        // X:Y:Z, m: added to the camera-in-IMU translation the filter is given
   std::string corrupt_images;     // SHARE[:KIND], KIND block | noise | black
   uint64_t seed = 1;
 };
@@ -52,6 +53,8 @@ struct RunArgs {
   double scale_refit_ratio = pipeline_defaults().scale_refit_ratio;         // > 1
   double output_smoothing = pipeline_defaults().output_smoothing_s;         // s
   double still_max_window = pipeline_defaults().still_max_window_s;         // s
+  bool estimate_p_i_c = pipeline_defaults().ekf.estimate_p_i_c;             // camera-in-IMU translation in the state
+  double extrinsic_sigma = pipeline_defaults().extrinsic_translation_sigma; // m, its prior when estimated
   bool no_progress = false, json = false, no_plots = false;
   SimArgs sim;
   FaultArgs faults;

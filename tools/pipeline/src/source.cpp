@@ -209,7 +209,9 @@ size_t SourceFaultCounts::total() const {
          imu_jittered + imu_reordered;
 }
 
-bool VoFaultOptions::any() const { return blackout.active() || outlier_share > 0 || (scale_step_s >= 0 && scale_step_factor != 1); }
+bool VoFaultOptions::any() const {
+  return blackout.active() || outlier_share > 0 || (scale_step_s >= 0 && scale_step_factor != 1) || !p_i_c_error.isZero(0);
+}
 
 void VoFaultOptions::validate() const {
   const std::string me = "VoFaultOptions";
@@ -222,6 +224,7 @@ void VoFaultOptions::validate() const {
   if (!std::isfinite(scale_step_s)) throw std::invalid_argument(me + ": scale_step_s must be finite");
   if (!(scale_step_factor > 0) || !std::isfinite(scale_step_factor))
     throw std::invalid_argument(me + ": scale_step_factor = " + std::to_string(scale_step_factor) + " must be > 0");
+  if (!p_i_c_error.allFinite()) throw std::invalid_argument(me + ": p_i_c_error must be finite");
 }
 
 namespace {

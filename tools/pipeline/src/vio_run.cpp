@@ -237,11 +237,11 @@ class Vio {
     o_.ekf.imu = imu.noise;
     o_.ekf.gravity_w = imu.gravity_w;
     o_.align.q_i_c = imu.q_i_c;
-    o_.align.p_i_c = imu.p_i_c;
+    o_.align.p_i_c = imu.p_i_c + o.vo_faults.p_i_c_error;
     o_.align.gravity_w = imu.gravity_w;
     o_.align.imu = imu.noise;
     q_i_c_ = imu.q_i_c;
-    p_i_c_ = imu.p_i_c;
+    p_i_c_ = o_.align.p_i_c;  // the calibration as given (a miscalibration fault included)
     o_.validate();
     ekf_ = fusion::Ekf(o_.ekf);
     imu_only_ = ekf_;
@@ -309,6 +309,11 @@ class Vio {
   double fusion_start_s() const { return fusion_start_s_; }
   double lambda_initial() const { return lambda_initial_; }
   double lambda() const { return ekf_.state().lambda; }
+  const Vector3d& p_i_c_calibration() const { return p_i_c_; }
+  const Vector3d& p_i_c() const { return ekf_.state().p_i_c; }
+  Vector3d p_i_c_sigma() const {
+    return ekf_.covariance().diagonal().segment<3>(ErrorIndex::p_ic).cwiseMax(0.0).cwiseSqrt();
+  }
   size_t updates() const { return updates_; }
   std::optional<fusion::ViAlignStatus> align_status() const { return align_status_; }
   size_t realignments() const { return realignments_; }
@@ -924,6 +929,9 @@ VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::functi
   r.fusion_start_s = vio.fusion_start_s();
   r.lambda_initial = vio.lambda_initial();
   r.lambda_final = vio.lambda();
+  r.p_i_c_calibration = vio.p_i_c_calibration();
+  r.p_i_c_final = vio.p_i_c();
+  r.p_i_c_sigma_final = vio.p_i_c_sigma();
   r.updates = vio.updates();
   r.mean_nis = vio.mean_nis();
   r.align_status = vio.align_status();

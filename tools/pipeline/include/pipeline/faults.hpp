@@ -22,6 +22,7 @@
 // so switching one fault on does not change where another one falls.
 #pragma once
 
+#include <Eigen/Core>
 #include <cstddef>
 #include <cstdint>
 #include <deque>
@@ -156,6 +157,10 @@ struct VoFaultOptions {
   // translation covariance by its square), up to the end of that map.
   double scale_step_s = -1;           // s from the first frame; < 0: off
   double scale_step_factor = 1;       // > 0
+  // A miscalibration: added to the source's camera-in-IMU translation (m, i
+  // frame) before the filter and its alignment see it; the ground truth keeps
+  // the true one. What EkfOptions::estimate_p_i_c has to recover.
+  Eigen::Vector3d p_i_c_error = Eigen::Vector3d::Zero();  // m, finite
   bool any() const;
   void validate() const;              // throws std::invalid_argument naming the field
 };

@@ -226,6 +226,10 @@ struct VioRunResult {
   double still_window_s = 0;           // s, the IMU averaged by a still start (0: none)
   double fusion_start_s = -1;          // s from the first frame: the first fused pose
   double lambda_initial = 0, lambda_final = 0;  // vision units per metre
+  // m, camera in IMU (i frame): the source's calibration, the filter's final
+  // estimate and its 1-sigma per axis (0 and equal to it when held fixed).
+  Eigen::Vector3d p_i_c_calibration = Eigen::Vector3d::Zero(), p_i_c_final = Eigen::Vector3d::Zero(),
+                  p_i_c_sigma_final = Eigen::Vector3d::Zero();
   std::optional<fusion::ViAlignStatus> align_status;  // of the last visual-inertial alignment tried
   size_t realignments = 0;             // re-initialisations by alignment after long dead reckoning
   size_t updates = 0;                  // poses fused
