@@ -221,6 +221,42 @@ TEST_CASE("iterated update lowers the MAP cost below the one-shot EKF's", "[fusi
   REQUIRE(r_iekf.norm() < 1e-2);
 }
 
+// Over minutes BIT-VO's scale drifts by orders of magnitude, and lambda
+// with it (1e-7 on the long run of docs/reliability.md). The covariance tests
+// must not read a small vision unit as a singular matrix: the same metric
+// problem with lambda 1e-8 initialises, updates and moves p_w_i as with 1.
+TEST_CASE("a tiny vision unit: the same update as a unit one", "[fusion]") {
+  NominalState truth = random_state(31);
+  Vector3d p_after[2];
+  double moved = 0;
+  int k = 0;
+  for (const double lambda : {1.0, 1e-8}) {
+    NominalState t = truth;
+    t.lambda = lambda;
+    MatrixEd P = default_P();
+    P.row(ErrorIndex::lambda) *= lambda;
+    P.col(ErrorIndex::lambda) *= lambda;
+    VectorEd off = VectorEd::Zero();
+    off.segment<3>(ErrorIndex::p) = Vector3d(0.01, -0.02, 0.015);
+    const NominalState prior = fusion::boxplus(t, off);
+    Vector3d zp;
+    Quaterniond zq;
+    fusion::measure_pose(t, &zp, &zq);
+    Matrix6d R = pose_R(1e-3 * lambda, 1e-3);
+    fusion::Ekf f;
+    INFO("lambda " << lambda);
+    REQUIRE(f.initialize(prior, P) == fusion::InitStatus::Ok);
+    REQUIRE(f.update_pose(prior.t_ns, zp, zq, R) == fusion::UpdateStatus::Applied);
+    REQUIRE(f.state().p_w_i.allFinite());
+    p_after[k++] = f.state().p_w_i;
+    moved = (f.state().p_w_i - prior.p_w_i).norm();
+  }
+  INFO("p_w_i after: " << p_after[0].transpose() << " and " << p_after[1].transpose());
+  INFO("the update moved p_w_i by " << moved << " m");
+  REQUIRE(moved > 1e-4);
+  REQUIRE((p_after[1] - p_after[0]).norm() < 1e-6);
+}
+
 TEST_CASE("bad input yields statuses and leaves the state finite", "[fusion]") {
   fusion::Ekf f;
   const NominalState x = random_state(5);

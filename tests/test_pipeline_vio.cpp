@@ -216,6 +216,25 @@ TEST_CASE("BIT-VIO: broken VO covariances are repaired or rejected, with a count
   CHECK_FALSE(pipeline::repair_pose_covariance(bad, 1.0, &w));
   CHECK_FALSE(pipeline::repair_pose_covariance(-fusion::Matrix6d::Identity(), 1.0, &w));
   CHECK(w.vo_covariance_rejected == 2);
+  // The map's unit does not matter: a map 1e-9 the size (translation
+  // variances 1e-18 of the rotation's) is as valid, and is not clamped up to
+  // the rotation's eigenvalues.
+  fusion::Matrix6d tiny = fusion::Matrix6d::Identity() * 1e-4;
+  tiny.topLeftCorner<3, 3>() *= 1e-18;
+  tiny(0, 1) = tiny(1, 0) = 0.5e-22;
+  r = pipeline::repair_pose_covariance(tiny, 1.0, &w);
+  REQUIRE(r);
+  CHECK(((*r) - tiny).norm() == 0.0);
+  CHECK(w.vo_covariance_repaired == 2);
+  // ... and its repair keeps the unit: an indefinite rotation block is clamped,
+  // the translation left at its own size.
+  tiny(5, 5) = -1e-4;
+  r = pipeline::repair_pose_covariance(tiny, 1.0, &w);
+  REQUIRE(r);
+  CHECK(w.vo_covariance_repaired == 3);
+  CHECK((*r)(0, 0) == Approx(1e-22));
+  CHECK((*r)(5, 5) > 0);
+  CHECK((*r)(5, 5) < 1e-12);
 }
 
 TEST_CASE("BIT-VIO: a sequence that starts moving never starts the filter on a wrong scale", "[pipeline][vio]") {

@@ -44,11 +44,16 @@ bool sane_covariance(const MatrixEd& P, bool p_i_c_estimated) {
   return true;
 }
 
+// Symmetric positive definite, judged on the correlation matrix
+// D^-1/2 A D^-1/2 (D = diag A): the test must not depend on the units, which
+// differ between the axes (metres, radians, vision units whose scale lambda
+// drifts over orders of magnitude on a long run).
 bool spd(const Eigen::MatrixXd& A) {
-  const double scale = A.cwiseAbs().maxCoeff();
-  if (!(scale > 0.0) || !std::isfinite(scale)) return false;
-  if ((A - A.transpose()).cwiseAbs().maxCoeff() > 1e-9 * scale) return false;
-  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(0.5 * (A + A.transpose()), Eigen::EigenvaluesOnly);
+  if (!A.allFinite() || !(A.diagonal().minCoeff() > 0.0)) return false;
+  const Eigen::VectorXd d = A.diagonal().cwiseSqrt().cwiseInverse();
+  const Eigen::MatrixXd C = d.asDiagonal() * A * d.asDiagonal();
+  if ((C - C.transpose()).cwiseAbs().maxCoeff() > 1e-9) return false;
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(0.5 * (C + C.transpose()), Eigen::EigenvaluesOnly);
   if (es.info() != Eigen::Success) return false;
   return es.eigenvalues().minCoeff() > 1e-14 * es.eigenvalues().maxCoeff();
 }

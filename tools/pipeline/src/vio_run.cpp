@@ -186,25 +186,37 @@ std::optional<Matrix6d> repair_pose_covariance(const Matrix6d& S, double scale, 
     ++w->vo_covariance_rejected;
     return std::nullopt;
   }
-  Matrix6d C = scale * S;
-  const double mag = C.cwiseAbs().maxCoeff();
+  // Judged and repaired in units of each block's largest variance, C = D N D:
+  // the translation is in map units, whose scale drifts by orders of magnitude
+  // over a long run, so a floor relative to the raw matrix's largest
+  // eigenvalue (a rotation's) would swamp a small map's translation.
+  const Matrix6d Cs = scale * S;
+  double s_t = Cs.diagonal().head<3>().cwiseAbs().maxCoeff(), s_r = Cs.diagonal().tail<3>().cwiseAbs().maxCoeff();
+  if (!(s_t > 0)) s_t = s_r;
+  if (!(s_r > 0)) s_r = s_t;
+  if (!(s_t > 0)) s_t = s_r = 1;  // all zero: rejected below
+  Eigen::Matrix<double, 6, 1> d;
+  d << Eigen::Vector3d::Constant(std::sqrt(s_t)), Eigen::Vector3d::Constant(std::sqrt(s_r));
+  Matrix6d N = d.cwiseInverse().asDiagonal() * Cs * d.cwiseInverse().asDiagonal();
   bool repaired = false;
-  if ((C - C.transpose()).cwiseAbs().maxCoeff() > 1e-9 * std::max(mag, 1e-300)) repaired = true;
-  C = (0.5 * (C + C.transpose())).eval();  // eval: no aliasing of C with its transpose
-  Eigen::SelfAdjointEigenSolver<Matrix6d> es(C);
-  const double floor = std::max(1e-9 * es.eigenvalues().maxCoeff(), 1e-18);
+  if ((N - N.transpose()).cwiseAbs().maxCoeff() > 1e-9 * std::max(N.cwiseAbs().maxCoeff(), 1e-300)) repaired = true;
+  N = (0.5 * (N + N.transpose())).eval();  // eval: no aliasing of N with its transpose
+  Eigen::SelfAdjointEigenSolver<Matrix6d> es(N);
+  const double floor = 1e-9 * es.eigenvalues().maxCoeff();
   if (!(es.eigenvalues().minCoeff() > floor)) {
     if (!(es.eigenvalues().maxCoeff() > 0)) {  // nothing to keep: no information on the pose
       ++w->vo_covariance_rejected;
       return std::nullopt;
     }
     const Eigen::Matrix<double, 6, 1> ev = es.eigenvalues().cwiseMax(floor);
-    C = es.eigenvectors() * ev.asDiagonal() * es.eigenvectors().transpose();
-    C = (0.5 * (C + C.transpose())).eval();
+    N = es.eigenvectors() * ev.asDiagonal() * es.eigenvectors().transpose();
+    N = (0.5 * (N + N.transpose())).eval();
     repaired = true;
   }
-  if (repaired) ++w->vo_covariance_repaired;
-  return C;
+  if (!repaired) return (0.5 * (Cs + Cs.transpose())).eval();
+  ++w->vo_covariance_repaired;
+  Matrix6d C = d.asDiagonal() * N * d.asDiagonal();
+  return (0.5 * (C + C.transpose())).eval();
 }
 
 namespace {

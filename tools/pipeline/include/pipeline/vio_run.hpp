@@ -261,6 +261,8 @@ struct VioRunResult {
 // if asymmetric (beyond 1e-9 relative) and its eigenvalues clamped to 1e-9
 // of the largest if not positive definite (counted in w->vo_covariance_repaired);
 // none if non-finite or without a positive eigenvalue (w->vo_covariance_rejected).
+// Both judged in units of each block's largest variance (translation in map
+// units, rotation in rad), so that the map's unit does not matter.
 std::optional<fusion::Matrix6d> repair_pose_covariance(const fusion::Matrix6d& S, double scale, VioWarnings* w);
 
 // Runs the whole source (it must have an IMU: std::invalid_argument
