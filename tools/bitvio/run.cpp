@@ -199,9 +199,11 @@ std::string faults_line(const std::string& name, const pipeline::SourceFaultCoun
   add(injected, r.vo_faults.blacked_out, "VO poses withheld");
   add(injected, r.vo_faults.outliers, "VO outliers");
   add(injected, r.vo_faults.scaled, "VO poses scaled");
-  if (!vo.p_i_c_error.isZero(0))
-    injected += (injected.empty() ? "" : ", ") + std::string("camera-in-IMU translation off by ") +
-                std::to_string(vo.p_i_c_error.norm() * 100).substr(0, 4) + " cm";
+  if (!vo.p_i_c_error.isZero(0)) {
+    char cm[32];
+    std::snprintf(cm, sizeof cm, "%.2f", vo.p_i_c_error.norm() * 100);
+    injected += (injected.empty() ? "" : ", ") + std::string("camera-in-IMU translation off by ") + cm + " cm";
+  }
   const pipeline::VioWarnings& w = r.warnings;
   add(seen, r.vo.lost, "BIT-VO lost");
   add(seen, r.vo.bad_frames, "bad frames");

@@ -72,7 +72,8 @@ struct OdometryOptions {
   }();
   double wide_radius_px = 12.0;        // px, retry radius when fewer than 2 min_inliers map matches
   // The depth limits of pose, triangulation and ba (min_depth, max_depth) are
-  // in units of the map's median scene depth, not of the map.
+  // in units of the scene depth (a power of 2 within a factor 16 of its
+  // median), not of the map.
   PoseOptions pose;
   InitOptions init;
   TriangulationOptions triangulation = [] {
@@ -228,14 +229,14 @@ class Odometry {
   int inliers_at_kf_ = 0;
   int64_t last_kf_frame_ = 0;
   double kf_depth_ = 0;  // median scene depth at the last keyframe, map units (0: none yet)
-  // A power of 2 within a factor 16 of kf_depth_. A monocular map's unit is arbitrary and
-  // its scale drifts (docs/bitvo.md), so nothing may depend on it: pose,
-  // triangulation and bundle adjustment are solved in units of unit_ (Ceres'
-  // tolerances and trust region, the DLT's algebraic error and the options'
-  // depth limits are not unit-free). A power of 2 rescales exactly, so maps in
-  // units 2^k apart give the same bits. With limits in map units every new
-  // point was refused once the map had shrunk to their size, and a run of
-  // `curve` lost its map for good after 130 s.
+  // A power of 2 within a factor 16 of kf_depth_. A monocular map's unit is
+  // arbitrary and its scale drifts (docs/bitvo.md), so nothing may depend on
+  // it: pose, triangulation and bundle adjustment are solved in units of
+  // unit_ (Ceres' tolerances and trust region, the DLT's algebraic error and
+  // the options' depth limits are not unit-free). A power of 2 rescales
+  // exactly, so maps in units 2^k apart give the same bits. With limits in
+  // map units every new point was refused once the map had shrunk to their
+  // size, and a run of `curve` lost its map for good after 130 s.
   double unit_ = 1;
   // Motion model.
   bool have_velocity_ = false;
