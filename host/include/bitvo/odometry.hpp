@@ -72,7 +72,7 @@ struct OdometryOptions {
   }();
   double wide_radius_px = 12.0;        // px, retry radius when fewer than 2 min_inliers map matches
   // The depth limits of pose, triangulation and ba (min_depth, max_depth) are
-  // in units of the scene depth (a power of 2 within a factor 16 of its
+  // in units of the scene depth (a power of 2 within a factor 64 of its
   // median), not of the map.
   PoseOptions pose;
   InitOptions init;
@@ -229,7 +229,7 @@ class Odometry {
   int inliers_at_kf_ = 0;
   int64_t last_kf_frame_ = 0;
   double kf_depth_ = 0;  // median scene depth at the last keyframe, map units (0: none yet)
-  // A power of 2 within a factor 16 of kf_depth_. A monocular map's unit is
+  // A power of 2 within a factor 64 of kf_depth_. A monocular map's unit is
   // arbitrary and its scale drifts (docs/bitvo.md), so nothing may depend on
   // it: pose, triangulation and bundle adjustment are solved in units of
   // unit_ (Ceres' tolerances and trust region, the DLT's algebraic error and

@@ -14,9 +14,11 @@ constexpr double kDeg = 3.14159265358979323846 / 180.0;
 constexpr double kMaskOut = std::numeric_limits<double>::quiet_NaN();  // matcher: takes part in nothing
 
 // unit_ is chosen again only once the scene depth has drifted this far from
-// it: any unit near the scene depth conditions the solvers, and each change
-// perturbs their rounding, which a chaotic tracker amplifies.
-constexpr double kUnitBand = 16;
+// it: within it the solvers stay conditioned and the options' depth limits
+// (1e-3 to 1e3 of the unit) clear of the scene, and each change perturbs the
+// solvers' rounding, which this tracker amplifies (with 16, 60 s of `curve`
+// at 50 FPS lost track after a change at 28 s; with 64 it keeps its map).
+constexpr double kUnitBand = 64;
 
 bool finite_cov(const Eigen::Matrix<double, 6, 6>& c) { return c.allFinite() && c.diagonal().minCoeff() > 0; }
 
