@@ -228,7 +228,7 @@ class Odometry {
   std::vector<uint8_t> kp_taken_;  // current keypoints claimed by a map point or a track
   int inliers_at_kf_ = 0;
   int64_t last_kf_frame_ = 0;
-  double kf_depth_ = 0;  // median scene depth at the last keyframe, map units (0: none yet)
+  double kf_depth_ = 1;  // median scene depth at the last keyframe, map units
   // A power of 2 within a factor 64 of kf_depth_. A monocular map's unit is
   // arbitrary and its scale drifts (docs/bitvo.md), so nothing may depend on
   // it: pose, triangulation and bundle adjustment are solved in units of

@@ -561,9 +561,8 @@ void Odometry::local_ba() {
 
 void Odometry::set_kf_depth(double d) {
   if (!(d > 0) || !std::isfinite(d)) return;  // median_depth() never gives one; kept as it was
-  const bool first = kf_depth_ == 0;
   kf_depth_ = d;
-  if (first || d > kUnitBand * unit_ || d * kUnitBand < unit_) unit_ = std::exp2(std::round(std::log2(d)));
+  if (d > kUnitBand * unit_ || d * kUnitBand < unit_) unit_ = std::exp2(std::round(std::log2(d)));
 }
 
 double Odometry::median_depth(const SE3& T) const {
