@@ -321,6 +321,41 @@ TEST_CASE("BIT-VIO: a still start averages the IMU until the motion begins", "[p
   CHECK_THROWS_WITH(bad.validate(), Catch::Contains("extrinsic_translation_sigma"));
 }
 
+TEST_CASE("BIT-VIO: align_windows 2 waits for two disjoint alignment windows that agree", "[pipeline][vio]") {
+  // `curve` starts at full speed with little acceleration (0.17 m/s^2), and
+  // BIT-VO's slow errors bend a whole alignment window: on its first 5 s one
+  // window passes the alignment's sigma test with a scale twice the true one
+  // (docs/reliability.md). Taken alone (align_windows = 1, the default) it
+  // starts the filter there; with 2 the next, disjoint window must agree.
+  const pipeline::VioRunResult r1 = run("curve", 5.0);
+  pipeline::VioRunOptions two;
+  two.align_windows = 2;
+  const pipeline::VioRunResult r2 = run("curve", 5.0, two);
+  REQUIRE(r1.vo.ate_sim3.has_value());
+  REQUIRE(r2.vo.ate_sim3.has_value());
+  const double s_vo = r1.vo.ate_sim3->alignment.s;  // metres per vision unit, BIT-VO's own Sim(3) fit
+  INFO("one window: init " << pipeline::to_string(r1.init) << ", lambda " << r1.lambda_initial << "; two: init "
+                           << pipeline::to_string(r2.init) << ", lambda " << r2.lambda_initial << ", disagreements "
+                           << r2.align_disagreements << "; BIT-VO Sim(3) scale " << s_vo);
+  // The case still discriminates: one window starts on a scale far off.
+  REQUIRE(r1.init == pipeline::VioInit::Aligned);
+  REQUIRE(std::abs(std::log(r1.lambda_initial * s_vo)) > std::log(1.5));
+  // Two windows: no start, or one on a scale within 30 % of BIT-VO's.
+  CHECK(r2.init != pipeline::VioInit::Still);
+  if (r2.init == pipeline::VioInit::Aligned) {
+    CHECK(r2.lambda_initial * s_vo == Approx(1.0).epsilon(0.3));
+  } else {
+    CHECK(r2.bitvio.empty());
+  }
+  CHECK(all_finite(r2.bitvio));
+  pipeline::VioRunOptions bad;
+  bad.align_windows = 0;
+  CHECK_THROWS_WITH(bad.validate(), Catch::Contains("align_windows"));
+  bad = pipeline::VioRunOptions{};
+  bad.align_agreement_sigmas = 0;
+  CHECK_THROWS_WITH(bad.validate(), Catch::Contains("align_agreement_sigmas"));
+}
+
 TEST_CASE("BIT-VIO: a source without an IMU is refused by name", "[pipeline][vio]") {
   class NoImu final : public pipeline::FrameSource {
    public:

@@ -90,6 +90,8 @@ void VioRunOptions::validate() const {
   pos(scale_window_s, "scale_window_s");
   pos(min_scale_motion_m, "min_scale_motion_m");
   pos(max_dead_reckoning_s, "max_dead_reckoning_s");
+  if (align_windows < 1) throw std::invalid_argument("VioRunOptions: align_windows must be >= 1");
+  pos(align_agreement_sigmas, "align_agreement_sigmas");
   nonneg(scale_min_rel_sigma, "scale_min_rel_sigma");
   pos(scale_max_rel_sigma, "scale_max_rel_sigma");
   if (scale_refit_outliers < 0) throw std::invalid_argument("VioRunOptions: scale_refit_outliers must be >= 0");
@@ -329,6 +331,7 @@ class Vio {
   size_t updates() const { return updates_; }
   std::optional<fusion::ViAlignStatus> align_status() const { return align_status_; }
   size_t realignments() const { return realignments_; }
+  size_t align_disagreements() const { return align_disagreements_; }
   double mean_nis() const { return updates_ ? nis_sum_ / static_cast<double>(updates_) : 0.0; }
 
  private:
@@ -604,6 +607,7 @@ class Vio {
     ekf_.drop_clone();
     scale_.clear();
     align_.clear();
+    align_passed_.clear();
   }
 
   void count(int64_t pose_t_ns, VioFrame* out) {
@@ -737,6 +741,21 @@ class Vio {
         align_.erase(align_.begin());
       return;
     }
+    // Confirmation by the next disjoint windows (align_windows).
+    const PassedAlignment pa{a.lambda, a.lambda_rel_sigma * a.lambda};
+    if (!align_passed_.empty()) {
+      const PassedAlignment& prev = align_passed_.back();
+      if (!(std::abs(pa.lambda - prev.lambda) <= o_.align_agreement_sigmas * std::hypot(pa.sigma, prev.sigma))) {
+        align_passed_.clear();
+        ++align_disagreements_;
+      }
+    }
+    align_passed_.push_back(pa);
+    if (static_cast<int>(align_passed_.size()) < o_.align_windows) {
+      align_.clear();
+      return;
+    }
+    align_passed_.clear();
     MatrixEd P = base_covariance();
     P.block<3, 3>(ErrorIndex::p, ErrorIndex::p) = 1e-6 * Eigen::Matrix3d::Identity();
     P.block<3, 3>(ErrorIndex::v, ErrorIndex::v) = sq(std::max(a.v_sigma, o_.still_velocity_sigma)) * Eigen::Matrix3d::Identity();
@@ -784,6 +803,13 @@ class Vio {
   double still_window_s_ = 0;  // s, the still start's window (the refined one if it grew)
   std::deque<fusion::ImuSample> recent_;
   std::vector<fusion::VisualPose> align_;
+  // The alignments of this map that passed, waiting for confirmation by the
+  // next disjoint window (align_windows): lambda and its 1-sigma.
+  struct PassedAlignment {
+    double lambda, sigma;
+  };
+  std::vector<PassedAlignment> align_passed_;
+  size_t align_disagreements_ = 0;
   std::deque<ScalePair> scale_;
   int map_id_ = -1;
   VoPose ref_;  // the VO pose of the clone (Relative) or of the last update (Absolute)
@@ -948,6 +974,7 @@ VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::functi
   r.mean_nis = vio.mean_nis();
   r.align_status = vio.align_status();
   r.realignments = vio.realignments();
+  r.align_disagreements = vio.align_disagreements();
   r.warnings = vio.warnings();
   r.vo_faults = vo_faults.counts();
   r.median_filter_us = filter_us.median();

@@ -168,6 +168,17 @@ struct VioRunOptions {
   // m, p_i_c's prior when ekf.estimate_p_i_c (else it is held at the source's calibration)
   double extrinsic_translation_sigma = 0.02;
   fusion::ViAlignOptions align = bitvo_align_options();  // moving start; extrinsics, IMU noise and gravity are the source's
+  // An alignment is taken only once this many successive, disjoint windows
+  // of the map have each passed it and agree on lambda within
+  // align_agreement_sigmas sigmas of their difference (the last one starts
+  // the filter). BIT-VO's slow errors can bend a whole window coherently,
+  // which one window's residual does not reveal: on `curve` a window passes
+  // with lambda 1.7 times the true one. 2 prevents that start but delays
+  // every moving start, and on 40 s of `curve` it ended worse than 1 did in
+  // 4 runs of 8 (docs/reliability.md), so 1 stays the default. >= 1; 1: the
+  // first window that passes.
+  int align_windows = 1;
+  double align_agreement_sigmas = 2.0;  // > 0
   ImuCheckOptions imu_check;
   // Injected faults on BIT-VO's poses before the filter sees them (pipeline/faults.hpp;
   // off by default). BIT-VO's own trajectory (VioRunResult::vo) is as it computed it.
@@ -232,6 +243,7 @@ struct VioRunResult {
                   p_i_c_sigma_final = Eigen::Vector3d::Zero();
   std::optional<fusion::ViAlignStatus> align_status;  // of the last visual-inertial alignment tried
   size_t realignments = 0;             // re-initialisations by alignment after long dead reckoning
+  size_t align_disagreements = 0;      // alignment windows that passed but disagreed with the one before (align_windows)
   size_t updates = 0;                  // poses fused
   // Mean NIS of the fused poses: 6 if BIT-VO's (scaled) covariance matched
   // its errors as the filter sees them (a consistency check that needs no
