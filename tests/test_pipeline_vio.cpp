@@ -356,6 +356,36 @@ TEST_CASE("BIT-VIO: align_windows 2 waits for two disjoint alignment windows tha
   CHECK_THROWS_WITH(bad.validate(), Catch::Contains("align_agreement_sigmas"));
 }
 
+TEST_CASE("BIT-VIO: a moving start that its first poses refute is aligned afresh", "[pipeline][vio]") {
+  // On 20 s of `curve` the first window to pass the alignment (at 2.66 s)
+  // has lambda 1.7 times the true one with a 10 % sigma, and a tilt
+  // claimed to 1.4 mrad. BIT-VO's poses after it are gated off-scale; a scale
+  // refit then fits lambda against the velocity that alignment set, and the
+  // run ends tens of metres off. With align_refute_poses (default 5) the
+  // refit trigger, coming before 5 fused poses, realigns instead.
+  const pipeline::VioRunResult r = run("curve", 20.0);
+  pipeline::VioRunOptions never;
+  never.align_refute_poses = 0;
+  const pipeline::VioRunResult r0 = run("curve", 20.0, never);
+  REQUIRE(r.bitvio_se3.has_value());
+  REQUIRE(r0.bitvio_se3.has_value());
+  const double L = r.vo.path_length_m;
+  INFO("refuted " << r.alignments_refuted << ", realignments " << r.realignments << ", ATE "
+                  << r.bitvio_se3->ate_trans_m.rmse << " m; never refuted: ATE " << r0.bitvio_se3->ate_trans_m.rmse
+                  << " m; path " << L << " m");
+  // The case still discriminates: without the rule the run is lost.
+  REQUIRE(r0.alignments_refuted == 0);
+  REQUIRE(r0.bitvio_se3->ate_trans_m.rmse > 0.5 * L);
+  CHECK(r.init == pipeline::VioInit::Aligned);
+  CHECK(r.alignments_refuted >= 1);
+  CHECK(r.realignments >= 1);
+  CHECK(r.bitvio_se3->ate_trans_m.rmse < 0.15 * L);  // measured 9.7 % (BIT-VO alone: 4.1 % after a Sim(3) fit)
+  CHECK(all_finite(r.bitvio));
+  pipeline::VioRunOptions bad;
+  bad.align_refute_poses = -1;
+  CHECK_THROWS_WITH(bad.validate(), Catch::Contains("align_refute_poses"));
+}
+
 TEST_CASE("BIT-VIO: a source without an IMU is refused by name", "[pipeline][vio]") {
   class NoImu final : public pipeline::FrameSource {
    public:

@@ -39,6 +39,7 @@ expect_eq "p_i_c error" "$(jget "$R" $O.p_i_c_error_m.1)" -0.02
 V=sequences.0.bitvio
 # C starts still: no alignment window was tried, none disagreed.
 expect_eq "alignment disagreements" "$(jget "$R" $V.align_disagreements)" 0
+expect_eq "alignments refuted" "$(jget "$R" $V.alignments_refuted)" 0
 CHECKS=$((CHECKS + 1))
 awk -v x="$(jget "$R" $V.p_i_c_calibration.0)" -v z="$(jget "$R" $V.p_i_c_calibration.2)" \
   'BEGIN { exit !(x > 0.01599 && x < 0.01601 && z > 0.09999 && z < 0.10001) }' ||
@@ -133,6 +134,7 @@ expect_error "scale refit timeout" "scale_refit_timeout_s" -- "$BITVIO" run C --
 expect_error "output smoothing" "output_smoothing_s" -- "$BITVIO" run C --smoothing -1
 expect_error "still window" "still_max_window_s" -- "$BITVIO" run C --still-max-window 0.1
 expect_error "alignment windows" "align_windows" -- "$BITVIO" run C --align-windows 0
+expect_error "alignment refutation" "align_refute_poses" -- "$BITVIO" run C --align-refute -1
 expect_error "relative scale sigma" "relative_scale_sigma" -- "$BITVIO" run C --relative-scale-sigma -0.1
 expect_error "p_i_c error form" "--p-i-c-error" "X:Y:Z" -- "$BITVIO" run C --p-i-c-error 0.01:0.02
 expect_error "p_i_c error value" "--p-i-c-error" "X:Y:Z" -- "$BITVIO" run C --p-i-c-error 0.01:nan:0

@@ -298,6 +298,7 @@ Json sequence_json(const std::string& name, const pipeline::VioRunResult& r, con
   if (r.align_status) vio.set("alignment", fusion::to_string(*r.align_status));
   vio.set("realignments", static_cast<unsigned long long>(r.realignments));
   vio.set("align_disagreements", static_cast<unsigned long long>(r.align_disagreements));
+  vio.set("alignments_refuted", static_cast<unsigned long long>(r.alignments_refuted));
   j.set("bitvio", std::move(vio));
   Json imu = ate_json(r.imu_only_se3, L, eval::jitter_m(r.imu_only));
   imu.set("align", "se3");
@@ -520,6 +521,9 @@ void add_run_options(CLI::App* c, RunArgs& a) {
   c->add_option("--align-windows", a.align_windows,
                 "moving start: successive disjoint visual-inertial alignment windows that must agree on the scale "
                 "before the filter starts (default " + std::to_string(a.align_windows) + ")");
+  c->add_option("--align-refute", a.align_refute,
+                "a scale refit triggered before this many poses are fused after a visual-inertial alignment realigns "
+                "instead; 0: never (default " + std::to_string(a.align_refute) + ")");
   c->add_option("--relative-scale-sigma", a.relative_scale_sigma,
                 "relative sigma of BIT-VO's scale error along each relative translation; 0: none (default " +
                     std::to_string(a.relative_scale_sigma) + ")");
@@ -591,6 +595,7 @@ int cmd_run(const RunArgs& a) {
   o.output_smoothing_s = a.output_smoothing;
   o.still_max_window_s = a.still_max_window;
   o.align_windows = a.align_windows;
+  o.align_refute_poses = a.align_refute;
   o.ekf.estimate_p_i_c = a.estimate_p_i_c;
   o.extrinsic_translation_sigma = a.extrinsic_sigma;
   o.keep_series = !a.out.empty() && !a.no_plots;  // only the plots draw them

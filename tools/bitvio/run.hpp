@@ -54,6 +54,7 @@ struct RunArgs {
   double output_smoothing = pipeline_defaults().output_smoothing_s;         // s
   double still_max_window = pipeline_defaults().still_max_window_s;         // s
   int align_windows = pipeline_defaults().align_windows;                    // disjoint agreeing alignment windows, >= 1
+  int align_refute = pipeline_defaults().align_refute_poses;                // poses fused after an alignment, >= 0
   bool estimate_p_i_c = pipeline_defaults().ekf.estimate_p_i_c;             // camera-in-IMU translation in the state
   double extrinsic_sigma = pipeline_defaults().extrinsic_translation_sigma; // m, its prior when estimated
   bool no_progress = false, json = false, no_plots = false;

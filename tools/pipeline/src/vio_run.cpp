@@ -92,6 +92,7 @@ void VioRunOptions::validate() const {
   pos(max_dead_reckoning_s, "max_dead_reckoning_s");
   if (align_windows < 1) throw std::invalid_argument("VioRunOptions: align_windows must be >= 1");
   pos(align_agreement_sigmas, "align_agreement_sigmas");
+  if (align_refute_poses < 0) throw std::invalid_argument("VioRunOptions: align_refute_poses must be >= 0");
   nonneg(scale_min_rel_sigma, "scale_min_rel_sigma");
   pos(scale_max_rel_sigma, "scale_max_rel_sigma");
   if (scale_refit_outliers < 0) throw std::invalid_argument("VioRunOptions: scale_refit_outliers must be >= 0");
@@ -332,6 +333,7 @@ class Vio {
   std::optional<fusion::ViAlignStatus> align_status() const { return align_status_; }
   size_t realignments() const { return realignments_; }
   size_t align_disagreements() const { return align_disagreements_; }
+  size_t alignments_refuted() const { return alignments_refuted_; }
   double mean_nis() const { return updates_ ? nis_sum_ / static_cast<double>(updates_) : 0.0; }
 
  private:
@@ -527,10 +529,11 @@ class Vio {
     }
     // Decided at the first pose of the map's scale window.
     if (!fusing_ && scale_.empty() && align_.empty())
-      realign_ = !refit_since_ns_ && seconds(cur.t_ns - last_constrained_ns_) > o_.max_dead_reckoning_s;
+      realign_ = realign_wanted_ || (!refit_since_ns_ && seconds(cur.t_ns - last_constrained_ns_) > o_.max_dead_reckoning_s);
     if (!fusing_ && realign_) {
       // The filter has dead-reckoned too long for its velocity to anchor a
-      // scale fit (accelerometer bias): align afresh from the VO and the IMU.
+      // scale fit (accelerometer bias), or its alignment was refuted: align
+      // afresh from the VO and the IMU.
       try_align(cur, pd.imu_next, now, true);
       return;
     }
@@ -575,9 +578,16 @@ class Vio {
       // Fitting lambda at once from the run's own poses was tried: better on
       // a clean scale step, worse on suite E with black frames (docs/results.md).
       if (o_.scale_refit_outliers > 0 && gated_run_ >= o_.scale_refit_outliers) {
-        ++w_.scale_refits;
         pause_fusion();
-        refit_since_ns_ = cur.t_ns;
+        if (from_alignment_ && updates_ < updates_at_align_ + static_cast<size_t>(o_.align_refute_poses)) {
+          // The alignment itself is refuted: a refit against the filter it
+          // set up would inherit its velocity and tilt.
+          ++alignments_refuted_;
+          realign_wanted_ = true;
+        } else {
+          ++w_.scale_refits;
+          refit_since_ns_ = cur.t_ns;
+        }
       }
     } else {
       if (seconds(cur.t_ns - ref_.t_ns) < o_.absolute_interval_s - 1e-6) return;
@@ -786,6 +796,9 @@ class Vio {
     }
     lambda_initial_ = a.lambda;
     align_.clear();
+    realign_wanted_ = false;
+    from_alignment_ = true;
+    updates_at_align_ = updates_;
     begin_fusion(cur);
   }
 
@@ -810,6 +823,11 @@ class Vio {
   };
   std::vector<PassedAlignment> align_passed_;
   size_t align_disagreements_ = 0;
+  // The filter's state comes from an alignment (not a still start), which
+  // had fused updates_at_align_ poses before it; a refit trigger within
+  // align_refute_poses of it realigns (realign_wanted_) instead.
+  bool from_alignment_ = false, realign_wanted_ = false;
+  size_t updates_at_align_ = 0, alignments_refuted_ = 0;
   std::deque<ScalePair> scale_;
   int map_id_ = -1;
   VoPose ref_;  // the VO pose of the clone (Relative) or of the last update (Absolute)
@@ -975,6 +993,7 @@ VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::functi
   r.align_status = vio.align_status();
   r.realignments = vio.realignments();
   r.align_disagreements = vio.align_disagreements();
+  r.alignments_refuted = vio.alignments_refuted();
   r.warnings = vio.warnings();
   r.vo_faults = vo_faults.counts();
   r.median_filter_us = filter_us.median();

@@ -28,7 +28,9 @@
 // and refits lambda against the running filter in the same way, unless the
 // filter has dead-reckoned longer than max_dead_reckoning_s: then it is
 // re-initialised by the alignment. So does a run of off-scale poses within
-// one map (scale_refit_outliers), without the alignment and with a fallback.
+// one map (scale_refit_outliers), without the alignment and with a fallback;
+// if that run comes within align_refute_poses fused poses of an alignment,
+// the alignment is refuted and the filter aligned afresh instead.
 #pragma once
 
 #include <cstddef>
@@ -179,6 +181,13 @@ struct VioRunOptions {
   // first window that passes.
   int align_windows = 1;
   double align_agreement_sigmas = 2.0;  // > 0
+  // A scale refit that would be triggered (scale_refit_outliers) before the
+  // filter has fused this many poses since a visual-inertial alignment (the
+  // moving start or a realignment) refutes the alignment instead: the filter
+  // is aligned afresh, for a refit would fit lambda against the velocity and
+  // tilt of the refuted state (on 20 s of `curve` such starts ended 18 to
+  // 28 m off; realigned, 1.0 to 1.3 m: docs/reliability.md). >= 0; 0: never.
+  int align_refute_poses = 5;
   ImuCheckOptions imu_check;
   // Injected faults on BIT-VO's poses before the filter sees them (pipeline/faults.hpp;
   // off by default). BIT-VO's own trajectory (VioRunResult::vo) is as it computed it.
@@ -242,8 +251,9 @@ struct VioRunResult {
   Eigen::Vector3d p_i_c_calibration = Eigen::Vector3d::Zero(), p_i_c_final = Eigen::Vector3d::Zero(),
                   p_i_c_sigma_final = Eigen::Vector3d::Zero();
   std::optional<fusion::ViAlignStatus> align_status;  // of the last visual-inertial alignment tried
-  size_t realignments = 0;             // re-initialisations by alignment after long dead reckoning
+  size_t realignments = 0;             // re-initialisations by alignment (long dead reckoning, a refuted alignment)
   size_t align_disagreements = 0;      // alignment windows that passed but disagreed with the one before (align_windows)
+  size_t alignments_refuted = 0;       // alignments given up for a new one (align_refute_poses)
   size_t updates = 0;                  // poses fused
   // Mean NIS of the fused poses: 6 if BIT-VO's (scaled) covariance matched
   // its errors as the filter sees them (a consistency check that needs no
