@@ -37,8 +37,11 @@ export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 # design. And the suite's accuracy targets (cli_bitvio_suite): the whole
 # A..H suite would take about 17 min of a core here, and every code path it
 # runs is run under the sanitizers by test_pipeline_vio and the other CLI
-# tests. Everything else they check runs in `make test`.
-skipped='^(spline: at\(\) costs microseconds|pose: optimize_pose time for 100, 200, 300 points|bundle adjustment: time for 5 keyframes x 200 points, and the time budget|cli_long_run|cli_bitvio_suite)$'
+# tests. So is the refuted moving start's accuracy on 20 s of `curve` (two
+# runs, about 16 min here): its rule runs here in the 5-s test of
+# off-scale poses after a moving start. Everything else they check runs in
+# `make test`.
+skipped='^(spline: at\(\) costs microseconds|pose: optimize_pose time for 100, 200, 300 points|bundle adjustment: time for 5 keyframes x 200 points, and the time budget|cli_long_run|cli_bitvio_suite|BIT-VIO: a moving start that its first poses refute is aligned afresh)$'
 rc=0
 # shellcheck disable=SC2086
 (cd "$build" && ctest --output-on-failure -j "$jobs" --timeout 1500 -E "$skipped" ${CTEST_ARGS:-}) || rc=$?

@@ -386,6 +386,30 @@ TEST_CASE("BIT-VIO: a moving start that its first poses refute is aligned afresh
   CHECK_THROWS_WITH(bad.validate(), Catch::Contains("align_refute_poses"));
 }
 
+TEST_CASE("BIT-VIO: off-scale poses right after a moving start refute the alignment instead of refitting lambda",
+          "[pipeline][vio]") {
+  // 5 s of `curve`: the filter starts aligned at 2.35 s and fuses from
+  // 2.95 s; BIT-VO's positions scaled by 0.4 from 3 s make the next poses
+  // off-scale. Before 5 fused poses that refutes the alignment (the filter
+  // waits for a new one); with align_refute_poses 0 it refits lambda. (The
+  // 20-s case above measures the benefit; this one is short enough for the
+  // sanitizer run.)
+  pipeline::VioRunOptions o;
+  o.vo_faults.scale_step_s = 3.0;
+  o.vo_faults.scale_step_factor = 0.4;
+  const pipeline::VioRunResult r = run("curve", 5.0, o);
+  o.align_refute_poses = 0;
+  const pipeline::VioRunResult r0 = run("curve", 5.0, o);
+  INFO("refuted " << r.alignments_refuted << ", refits " << r.warnings.scale_refits << ", updates " << r.updates
+                  << "; never refuted: refits " << r0.warnings.scale_refits);
+  REQUIRE(r.init == pipeline::VioInit::Aligned);
+  CHECK(r.alignments_refuted == 1);
+  CHECK(r.warnings.scale_refits == 0);
+  CHECK(r0.alignments_refuted == 0);
+  CHECK(r0.warnings.scale_refits >= 1);
+  CHECK(all_finite(r.bitvio));
+}
+
 TEST_CASE("BIT-VIO: a source without an IMU is refused by name", "[pipeline][vio]") {
   class NoImu final : public pipeline::FrameSource {
    public:
