@@ -579,7 +579,8 @@ class Vio {
       // a clean scale step, worse on suite E with black frames (docs/results.md).
       if (o_.scale_refit_outliers > 0 && gated_run_ >= o_.scale_refit_outliers) {
         pause_fusion();
-        if (from_alignment_ && updates_ < updates_at_align_ + static_cast<size_t>(o_.align_refute_poses)) {
+        const bool aligned = init_ == VioInit::Aligned || realignments_ > 0;  // the state came from an alignment
+        if (aligned && updates_ < updates_at_align_ + static_cast<size_t>(o_.align_refute_poses)) {
           // The alignment itself is refuted: a refit against the filter it
           // set up would inherit its velocity and tilt.
           ++alignments_refuted_;
@@ -797,7 +798,6 @@ class Vio {
     lambda_initial_ = a.lambda;
     align_.clear();
     realign_wanted_ = false;
-    from_alignment_ = true;
     updates_at_align_ = updates_;
     begin_fusion(cur);
   }
@@ -823,10 +823,9 @@ class Vio {
   };
   std::vector<PassedAlignment> align_passed_;
   size_t align_disagreements_ = 0;
-  // The filter's state comes from an alignment (not a still start), which
-  // had fused updates_at_align_ poses before it; a refit trigger within
+  // Poses fused before the last alignment: a refit trigger within
   // align_refute_poses of it realigns (realign_wanted_) instead.
-  bool from_alignment_ = false, realign_wanted_ = false;
+  bool realign_wanted_ = false;
   size_t updates_at_align_ = 0, alignments_refuted_ = 0;
   std::deque<ScalePair> scale_;
   int map_id_ = -1;
