@@ -36,6 +36,28 @@ B=$(jget "$T/c.json" ate_sim3.rmse)
 CHECKS=$((CHECKS + 1))
 awk -v a="$A" -v b="$B" 'BEGIN { d = a - b; if (d < 0) d = -d; exit !(d < 1e-6) }' || fail "eval of bitvo.tum: $A, summary says $B"
 
+# BIT-VO's options by name reach BIT-VO: a window of 5 keyframes holds at most 5
+# (the default holds up to 12, and this run makes more than 5), and the summary lists them.
+run "$BITVIO" vo C --duration 2.5 --out "$T/w" --no-progress --bitvo ba_window=5 --bitvo "kf_max_frames = 10"
+expect_eq "vo --bitvo exit code" "$RC" 0
+expect_eq "summary lists the options" "$(jget "$T/w/summary.json" bitvo_options.0)" "ba_window=5"
+expect_eq "summary lists the options (2)" "$(jget "$T/w/summary.json" bitvo_options.1)" "kf_max_frames = 10"
+expect_eq "default summary lists none" "$(jget "$T/c/summary.json" bitvo_options.0)" "<missing bitvo_options.0>"
+KF_MAX_DEFAULT=$(awk -F, 'NR > 1 && $13 > m { m = $13 } END { print m + 0 }' "$T/c/frames.csv")
+KF_MAX_W5=$(awk -F, 'NR > 1 && $13 > m { m = $13 } END { print m + 0 }' "$T/w/frames.csv")
+CHECKS=$((CHECKS + 1))
+[ "$KF_MAX_DEFAULT" -gt 5 ] && [ "$KF_MAX_W5" = 5 ] ||
+  fail "keyframes held: default at most $KF_MAX_DEFAULT (expected > 5), ba_window=5 at most $KF_MAX_W5 (expected 5)"
+run "$BITVIO" vo --bitvo list
+expect_eq "--bitvo list exit code" "$RC" 0
+expect_contains "--bitvo list: defaults" "$OUT" "ba_window = 12"
+expect_contains "--bitvo list: nested" "$OUT" "ba.max_iterations = 5"
+expect_error "bitvo option range" "--bitvo" "ba_window must be >= 3" -- "$BITVIO" vo C --duration 0.1 --bitvo ba_window=2
+expect_error "bitvo option name" "--bitvo" "unknown BIT-VO option 'ba_windw'" -- "$BITVIO" vo C --duration 0.1 --bitvo ba_windw=20
+expect_error "bitvo option form" "--bitvo" "KEY=VALUE" -- "$BITVIO" vo C --duration 0.1 --bitvo ba_window
+expect_error "bitvo option value" "--bitvo" "whole number" -- "$BITVIO" vo C --duration 0.1 --bitvo ba_window=2.5
+expect_error "bitvo option on run" "--bitvo" "huber_px" -- "$BITVIO" run C --duration 0.1 --bitvo pose.huber_px=0
+
 # The real EuRoC excerpt (40 frames at 20 Hz): runs, says why it has no pose.
 run "$BITVIO" vo "$EUROC" --no-progress
 expect_eq "euroc exit code" "$RC" 0

@@ -8,7 +8,9 @@
 #include <stdexcept>
 #include <string>
 #include <system_error>
+#include <vector>
 
+#include "bitvo/option_table.hpp"
 #include "eval/metrics.hpp"
 #include "json.hpp"
 #include "pipeline/source.hpp"
@@ -28,6 +30,35 @@ inline Json stats_json(const eval::ErrorStats& s) {
   o.set("max", s.max);
   o.set("n", static_cast<unsigned long long>(s.n));
   return o;
+}
+
+// `--bitvo KEY=VALUE` (repeatable): BIT-VO's options by name
+// (bitvo/option_table.hpp), applied in order, then validated, so a bad name,
+// value or range fails naming the option. `--bitvo list` prints the keys with
+// their defaults instead of running.
+inline constexpr const char* kBitvoOptionHelp =
+    "set a BIT-VO option, e.g. ba_window=25 or ba.max_iterations=10 (repeatable); 'list': print them with their defaults";
+
+inline bool wants_bitvo_list(const std::vector<std::string>& assignments) {
+  for (const std::string& s : assignments)
+    if (s == "list") return true;
+  return false;
+}
+
+inline void apply_bitvo_options(const std::vector<std::string>& assignments, bitvo::OdometryOptions* o) {
+  try {
+    for (const std::string& s : assignments) bitvo::set_option(*o, s);
+    o->validate();
+  } catch (const std::invalid_argument& e) {
+    throw std::invalid_argument(std::string("--bitvo: ") + e.what());
+  }
+}
+
+// The --bitvo assignments as given, for the report (an empty array: defaults).
+inline Json bitvo_options_json(const std::vector<std::string>& assignments) {
+  Json a = Json::array();
+  for (const std::string& s : assignments) a.push(s);
+  return a;
 }
 
 // Creates `dir` and its parents (fine if it exists); throws naming it.

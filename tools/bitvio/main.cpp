@@ -148,6 +148,7 @@ struct VoArgs {
   std::string dataset, out, noise = "off";
   int fast_threshold = kernels::FrontEndOptions{}.fast_threshold, max_corners = kernels::FrontEndOptions{}.max_corners;
   bool no_progress = false, json = false;
+  std::vector<std::string> bitvo;  // --bitvo KEY=VALUE
 };
 
 // Per-frame statistics, one CSV row per frame (docs/bitvo.md).
@@ -163,10 +164,17 @@ void write_frame_row(std::ofstream& f, const pipeline::VoFrame& v) {
 
 int cmd_vo(const VoArgs& a, const bitvio_cli::SimArgs& sim) {
   namespace fs = std::filesystem;
+  if (bitvio_cli::wants_bitvo_list(a.bitvo)) {
+    std::printf("%s", bitvo::describe_options(bitvo::OdometryOptions{}).c_str());
+    return 0;
+  }
+  bitvo::OdometryOptions odometry;
+  bitvio_cli::apply_bitvo_options(a.bitvo, &odometry);  // bad options fail before the sequence is rendered
   std::unique_ptr<sim::Sequence> seq;
   std::string label;
   std::unique_ptr<pipeline::FrameSource> src = open_source(a.dataset, sim, seq, &label);
   pipeline::VoRunOptions o;
+  o.odometry = odometry;
   o.noise = a.noise;
   o.front_end.fast_threshold = a.fast_threshold;
   o.front_end.max_corners = a.max_corners;
@@ -197,6 +205,7 @@ int cmd_vo(const VoArgs& a, const bitvio_cli::SimArgs& sim) {
   if (!a.out.empty() && !r.groundtruth.empty()) eval::write_tum((fs::path(a.out) / "groundtruth.tum").string(), r.groundtruth);
   Json j = Json::object();
   j.set("sequence", label);
+  j.set("bitvo_options", bitvio_cli::bitvo_options_json(a.bitvo));
   j.set("frames", static_cast<unsigned long long>(r.frames));
   j.set("tracked", static_cast<unsigned long long>(r.tracked));
   j.set("lost", static_cast<unsigned long long>(r.lost));
@@ -268,6 +277,7 @@ int main(int argc, char** argv) {
   voc->add_option("--max-corners", va.max_corners, "front end corner readout cap");
   voc->add_flag("--no-progress", va.no_progress, "no progress bar");
   voc->add_flag("--json", va.json, "print the summary as JSON");
+  voc->add_option("--bitvo", va.bitvo, bitvio_cli::kBitvoOptionHelp)->type_name("KEY=VALUE");
   bitvio_cli::add_sim_options(voc, vsa);
   bitvio_cli::RunArgs ra;
   auto* runc = app.add_subcommand("run", "the whole BIT-VIO pipeline (front end, BIT-VO, iterated EKF) on sequences; none: the suite A..H");

@@ -537,6 +537,7 @@ void add_run_options(CLI::App* c, RunArgs& a) {
                 "0.3 s window (default " + std::to_string(a.still_max_window) + ")");
   c->add_option("--noise", a.noise, "emulator noise: off | device (default off)");
   c->add_flag("--no-progress", a.no_progress, "no progress bar");
+  c->add_option("--bitvo", a.bitvo, kBitvoOptionHelp)->type_name("KEY=VALUE");
   c->add_flag("--no-plots", a.no_plots, "no PNG plots (no gnuplot needed)");
   c->add_flag("--json", a.json, "print the report as JSON");
   add_sim_options(c, a.sim);
@@ -580,7 +581,12 @@ void add_run_options(CLI::App* c, RunArgs& a) {
 }
 
 int cmd_run(const RunArgs& a) {
+  if (wants_bitvo_list(a.bitvo)) {
+    std::printf("%s", bitvo::describe_options(pipeline_defaults().vo.odometry).c_str());
+    return 0;
+  }
   pipeline::VioRunOptions o;
+  apply_bitvo_options(a.bitvo, &o.vo.odometry);
   o.mode = pipeline::parse_vio_mode(a.mode);
   o.relative_interval_s = a.relative_interval;
   o.vo_latency_s = a.vo_latency;
@@ -644,6 +650,7 @@ int cmd_run(const RunArgs& a) {
   report.set("noise", a.noise);
   report.set("relative_interval_s", o.relative_interval_s);
   report.set("vo_latency_s", o.vo_latency_s);
+  report.set("bitvo_options", bitvo_options_json(a.bitvo));
   report.set("fault_options", fault_options_json(source_faults, o.vo_faults));
   report.set("sequences", std::move(seqs));
   const std::string text = report.dump();  // checks every number is finite

@@ -58,6 +58,7 @@ struct RunArgs {
   bool estimate_p_i_c = pipeline_defaults().ekf.estimate_p_i_c;             // camera-in-IMU translation in the state
   double extrinsic_sigma = pipeline_defaults().extrinsic_translation_sigma; // m, its prior when estimated
   bool no_progress = false, json = false, no_plots = false;
+  std::vector<std::string> bitvo;     // --bitvo KEY=VALUE: BIT-VO's options by name
   SimArgs sim;
   FaultArgs faults;
 };
