@@ -604,6 +604,61 @@ TEST_CASE("relative pose: a scale error along the translation adds its sample co
   REQUIRE(S0 == S);
 }
 
+TEST_CASE("relative pose: the rotation-translation ambiguity adds the motions that keep the scene's image", "[fusion][relative]") {
+  // Independent: for a small rotation eps about x or y of the second camera,
+  // solve for the sideways translation t (t_z = 0) that keeps the image of
+  // the scene point on the optical axis at depth d where it was (X_2 =
+  // R^T (X - t) with x = y = 0), by Newton on the projection. The column
+  // [t / eps; e] of each axis e, times sigma^2, is what S_z must gain.
+  const double d = 0.8, sigma = 0.01, eps = 1e-6;
+  const Vector3d X(0, 0, d);
+  Matrix6d expect = Matrix6d::Zero();
+  for (int axis = 0; axis < 2; ++axis) {
+    const Vector3d e = Vector3d::Unit(axis);
+    const Matrix3d Rt = fusion::exp_so3(eps * e).toRotationMatrix().transpose();
+    Eigen::Vector2d t = Eigen::Vector2d::Zero();
+    auto image = [&](const Eigen::Vector2d& tt) {
+      const Vector3d Y = Rt * (X - Vector3d(tt.x(), tt.y(), 0));
+      return Eigen::Vector2d(Y.x() / Y.z(), Y.y() / Y.z());
+    };
+    for (int it = 0; it < 5; ++it) {
+      Eigen::Matrix2d J;
+      const double h = 1e-7;
+      for (int k = 0; k < 2; ++k) {
+        Eigen::Vector2d dt = Eigen::Vector2d::Zero();
+        dt(k) = h;
+        J.col(k) = (image(t + dt) - image(t - dt)) / (2 * h);
+      }
+      t -= J.inverse() * image(t);
+    }
+    REQUIRE(image(t).norm() < 1e-12);
+    Eigen::Matrix<double, 6, 1> g;
+    g << t.x() / eps, t.y() / eps, 0, e;
+    expect += sigma * sigma * g * g.transpose();
+  }
+  Matrix6d A = Matrix6d::Random();
+  const Matrix6d S = 1e-8 * (A * A.transpose() + 0.1 * Matrix6d::Identity());
+  Matrix6d S_z = S;
+  fusion::add_ambiguity_noise(d, sigma, &S_z);
+  INFO("added\n" << (S_z - S) << "\nexpected\n" << expect);
+  REQUIRE(((S_z - S) - expect).cwiseAbs().maxCoeff() < 1e-6 * expect.cwiseAbs().maxCoeff());
+  // A residual along the ambiguity (2 sigma of rotation about y with its
+  // translation) was over 100 sigma off; now it is 2 sigma. A sideways translation
+  // without the rotation is still far off: only the coupled direction opens.
+  Eigen::Matrix<double, 6, 1> along, apart;
+  along << -2 * sigma * d, 0, 0, 0, 2 * sigma, 0;
+  apart << -2 * sigma * d, 0, 0, 0, 0, 0;
+  REQUIRE(along.dot(S.llt().solve(along)) > 1e4);
+  REQUIRE(along.dot(S_z.llt().solve(along)) == Approx(4.0).epsilon(0.01));
+  REQUIRE(apart.dot(S_z.llt().solve(apart)) > 1e4);
+  // Roll and the translation along z are untouched; sigma 0 changes nothing.
+  REQUIRE((S_z - S).row(2).cwiseAbs().maxCoeff() == 0.0);
+  REQUIRE((S_z - S).row(5).cwiseAbs().maxCoeff() == 0.0);
+  Matrix6d S0 = S;
+  fusion::add_ambiguity_noise(d, 0.0, &S0);
+  REQUIRE(S0 == S);
+}
+
 // ---------------------------------------------------------------------------
 // Delayed relative poses (Ekf::clone_pose(t), Ekf::update_relative(t, ...)).
 

@@ -410,6 +410,43 @@ TEST_CASE("BIT-VIO: off-scale poses right after a moving start refute the alignm
   CHECK(all_finite(r.bitvio));
 }
 
+TEST_CASE("BIT-VIO: the ambiguity noise keeps BIT-VO's coupled rotation errors out of the tilt", "[pipeline][vio]") {
+  // Suite B in the room of texture seed 2. BIT-VO's relative rotations are
+  // 0.1 to 1.5 degrees off (its covariance says 0.06), with the sideways
+  // translation a rotation trades against at the scene depth. Without a
+  // term for that the gate rejects all but 2 poses, and one that passes
+  // after 1 s without an update (19 % short) pulls the filter away: 7 % of
+  // the path, 11 times IMU-only (docs/results.md). With ambiguity_sigma_rad
+  // 0.01 the poses fit their covariance and the filter stays metric.
+  sim::SequenceOptions so;
+  so.duration_s = sim::path_from_spec("B")->duration();
+  so.textures.seed = 2;
+  auto run_b = [&](double sigma) {
+    sim::Sequence seq(sim::path_from_spec("B"), so);
+    pipeline::SimSource src(seq, "B");
+    pipeline::VioRunOptions o;
+    o.ambiguity_sigma_rad = sigma;
+    return pipeline::run_vio(src, o);
+  };
+  const pipeline::VioRunResult r0 = run_b(0.0), r = run_b(0.01);
+  REQUIRE(r0.bitvio_se3.has_value());
+  REQUIRE(r.bitvio_se3.has_value());
+  REQUIRE(r.imu_only_se3.has_value());
+  const double L = r.vo.path_length_m;
+  INFO("without: " << r0.bitvio_se3->ate_trans_m.rmse << " m, " << r0.updates << " fused, " << r0.warnings.vo_outliers
+                   << " gated; with: " << r.bitvio_se3->ate_trans_m.rmse << " m, " << r.updates << " fused, "
+                   << r.warnings.vo_outliers << " gated, NIS " << r.mean_nis << "; IMU-only "
+                   << r.imu_only_se3->ate_trans_m.rmse << " m, path " << L << " m");
+  CHECK(r0.warnings.vo_outliers >= 8);  // the case still shows the failure
+  CHECK(r0.bitvio_se3->ate_trans_m.rmse > 3 * r.imu_only_se3->ate_trans_m.rmse);
+  CHECK(r.warnings.vo_outliers <= 2);
+  CHECK(r.updates >= 10);
+  CHECK(r.mean_nis < 8.0);
+  CHECK(r.bitvio_se3->ate_trans_m.rmse < 0.02 * L);
+  CHECK(r.bitvio_se3->ate_trans_m.rmse < 0.4 * r0.bitvio_se3->ate_trans_m.rmse);
+  CHECK(all_finite(r.bitvio));
+}
+
 TEST_CASE("BIT-VIO: a source without an IMU is refused by name", "[pipeline][vio]") {
   class NoImu final : public pipeline::FrameSource {
    public:

@@ -103,4 +103,13 @@ void add_scale_noise(const Eigen::Vector3d& p_z, double sigma, Matrix6d* S_z) {
   S_z->topLeftCorner<3, 3>() += (sigma * sigma) * p_z * p_z.transpose();
 }
 
+void add_ambiguity_noise(double depth, double sigma, Matrix6d* S_z) {
+  Eigen::Matrix<double, 6, 2> G = Eigen::Matrix<double, 6, 2>::Zero();
+  G(1, 0) = depth;  // dtheta_x: the scene's image moves as under dp_y = d dtheta_x
+  G(3, 0) = 1;
+  G(0, 1) = -depth;  // dtheta_y: as under dp_x = -d dtheta_y
+  G(4, 1) = 1;
+  *S_z += (sigma * sigma) * G * G.transpose();
+}
+
 }  // namespace fusion

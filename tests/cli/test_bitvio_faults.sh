@@ -136,6 +136,7 @@ expect_error "still window" "still_max_window_s" -- "$BITVIO" run C --still-max-
 expect_error "alignment windows" "align_windows" -- "$BITVIO" run C --align-windows 0
 expect_error "alignment refutation" "align_refute_poses" -- "$BITVIO" run C --align-refute -1
 expect_error "relative scale sigma" "relative_scale_sigma" -- "$BITVIO" run C --relative-scale-sigma -0.1
+expect_error "ambiguity sigma" "ambiguity_sigma_rad" -- "$BITVIO" run C --ambiguity-sigma -0.01
 expect_error "p_i_c error form" "--p-i-c-error" "X:Y:Z" -- "$BITVIO" run C --p-i-c-error 0.01:0.02
 expect_error "p_i_c error value" "--p-i-c-error" "X:Y:Z" -- "$BITVIO" run C --p-i-c-error 0.01:nan:0
 expect_error "extrinsic sigma" "extrinsic_translation_sigma" -- "$BITVIO" run C --estimate-p-i-c --extrinsic-sigma 0

@@ -527,6 +527,9 @@ void add_run_options(CLI::App* c, RunArgs& a) {
   c->add_option("--relative-scale-sigma", a.relative_scale_sigma,
                 "relative sigma of BIT-VO's scale error along each relative translation; 0: none (default " +
                     std::to_string(a.relative_scale_sigma) + ")");
+  c->add_option("--ambiguity-sigma", a.ambiguity_sigma,
+                "rad: sigma of BIT-VO's rotation about the camera's x and y that trades against sideways translation "
+                "at the scene depth, per relative pose; 0: none (default " + std::to_string(a.ambiguity_sigma) + ")");
   c->add_flag("--estimate-p-i-c", a.estimate_p_i_c,
               "estimate the camera-in-IMU translation in the filter, from the calibration as prior (default: held)");
   c->add_option("--extrinsic-sigma", a.extrinsic_sigma,
@@ -593,6 +596,7 @@ int cmd_run(const RunArgs& a) {
   o.vo.noise = a.noise;
   o.vo_covariance_scale = a.vo_covariance_scale;
   o.relative_scale_sigma = a.relative_scale_sigma;
+  o.ambiguity_sigma_rad = a.ambiguity_sigma;
   o.ekf.scale_random_walk = a.scale_random_walk;
   o.scale_window_s = a.scale_window;
   o.scale_refit_outliers = a.scale_refit;

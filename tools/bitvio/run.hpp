@@ -46,6 +46,7 @@ struct RunArgs {
   double vo_latency = pipeline_defaults().vo_latency_s;                     // s
   double vo_covariance_scale = pipeline_defaults().vo_covariance_scale;     // variance factor
   double relative_scale_sigma = pipeline_defaults().relative_scale_sigma;   // relative
+  double ambiguity_sigma = pipeline_defaults().ambiguity_sigma_rad;         // rad
   double scale_random_walk = pipeline_defaults().ekf.scale_random_walk;     // 1/sqrt(s), relative
   double scale_window = pipeline_defaults().scale_window_s;                 // s
   int scale_refit = pipeline_defaults().scale_refit_outliers;               // gated poses in a row, 0: never

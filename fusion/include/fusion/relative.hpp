@@ -59,4 +59,16 @@ void relative_pose(const Eigen::Vector3d& p_a, const Eigen::Quaterniond& q_a, co
 // this is the part of it that changes between the two poses.
 void add_scale_noise(const Eigen::Vector3d& p_z, double sigma, Matrix6d* S_z);
 
+// A monocular camera whose scene lies at depth d along its optical axis z
+// tells a small rotation dtheta about x or y from the sideways translation
+// d (z x dtheta) only by the perspective across its field of view: both move
+// the scene's image alike. Tracking against a map whose depths are not
+// exact (its pose covariance holds the map fixed) makes such coupled errors
+// (the rotation-translation ambiguity of narrow-field structure from motion).
+// With dtheta_x, dtheta_y ~ N(0, sigma^2) [rad], adds sigma^2 G G^T to S_z
+// ([dp; dtheta], p_z in the first camera's frame, vision units, d likewise),
+// G's columns [0, d, 0, 1, 0, 0] and [-d, 0, 0, 0, 1, 0]. Roll and the
+// translation along z are left alone.
+void add_ambiguity_noise(double depth, double sigma, Matrix6d* S_z);
+
 }  // namespace fusion

@@ -147,6 +147,10 @@ struct FrameStats {
   int keyframes = 0;           // keyframes of the current map
   bool keyframe = false;       // this frame became a keyframe
   double rms_px = 0;           // pose reprojection RMS over the inliers
+  // Median depth of the visible map seen from the last keyframe (map units,
+  // along the camera's z); 0 without a pose. What a rotation error about x or
+  // y trades against sideways translation (fusion::add_ambiguity_noise).
+  double scene_depth = 0;
   double time_us = 0;          // host time spent on the frame (steady clock)
   InitStatus init_status = InitStatus::TooFewMatches;  // while initialising: the last attempt's verdict
 };

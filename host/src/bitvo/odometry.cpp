@@ -232,6 +232,7 @@ void Odometry::try_initialize(FrameStats& s) {
   set_kf_depth(median_depth(T1));
   s.status = TrackingStatus::Initialized;
   s.pose_valid = true;
+  s.scene_depth = kf_depth_;
   s.T_v_c = T1;
   s.inliers = static_cast<int>(P.size());
   Eigen::Matrix<double, 6, 6> cov;
@@ -290,6 +291,7 @@ void Odometry::track(FrameStats& s) {
   }
   s.status = TrackingStatus::Tracking;
   s.pose_valid = true;
+  s.scene_depth = kf_depth_;
   s.T_v_c = pr.T_v_c;
   s.covariance = pr.covariance;
   s.inliers = pr.inliers;

@@ -79,6 +79,7 @@ void VioRunOptions::validate() const {
   nonneg(absolute_interval_s, "absolute_interval_s");
   pos(vo_covariance_scale, "vo_covariance_scale");
   nonneg(relative_scale_sigma, "relative_scale_sigma");
+  nonneg(ambiguity_sigma_rad, "ambiguity_sigma_rad");
   if (!(output_smoothing_s >= 0) || !std::isfinite(output_smoothing_s))
     throw std::invalid_argument("VioRunOptions: output_smoothing_s must be >= 0");
   pos(still_window_s, "still_window_s");
@@ -568,6 +569,7 @@ class Vio {
       Matrix6d S_z;
       fusion::relative_pose(ref_.p, ref_.q, ref_.S, cur.p, cur.q, cur.S, &p_z, &q_z, &S_z);
       fusion::add_scale_noise(p_z, o_.relative_scale_sigma, &S_z);
+      fusion::add_ambiguity_noise(st.scene_depth, o_.ambiguity_sigma_rad, &S_z);
       const bool off_scale = scale_off(p_z, pd.T_w_c);
       out->update = ekf_.update_relative(cur.t_ns, p_z, q_z, S_z, true);
       ref_ = cur;

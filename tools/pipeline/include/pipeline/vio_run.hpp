@@ -115,6 +115,11 @@ struct VioRunOptions {
   // Each relative translation p_z gets a scale error of this relative sigma
   // along itself (fusion::add_scale_noise). 0: none.
   double relative_scale_sigma = 0.05;   // relative, >= 0
+  // Each relative pose gets BIT-VO's rotation-translation ambiguity at its
+  // scene depth (fusion::add_ambiguity_noise): a rotation error of this sigma
+  // about the camera's x and y, with the sideways translation it trades
+  // against. 0: none.
+  double ambiguity_sigma_rad = 0.0;     // rad, >= 0
   double still_window_s = 0.3;         // s, > 0: IMU at the start tested for stillness
   // A still start then keeps averaging while the IMU stays still: its gyro
   // bias and tilt errors fall as 1 / sqrt(window). It ends at a motion onset
