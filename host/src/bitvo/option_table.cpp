@@ -155,7 +155,7 @@ std::vector<std::string> option_keys() {
 std::string describe_options(const OdometryOptions& o) {
   OdometryOptions c = o;  // the accessors take a mutable struct
   std::ostringstream s;
-  s.precision(17);
+  s.precision(15);  // the defaults as written in the headers (0.05, not 0.050000000000000003)
   for (const Entry& x : kTable) {
     s << x.key << " = ";
     std::visit([&](auto ref) {
