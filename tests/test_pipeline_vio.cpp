@@ -19,9 +19,10 @@
 
 namespace {
 
-sim::Sequence make_sequence(const std::string& spec, double duration_s = 0) {
+sim::Sequence make_sequence(const std::string& spec, double duration_s = 0, uint64_t texture_seed = 1) {
   sim::SequenceOptions so;
   so.duration_s = duration_s > 0 ? duration_s : sim::path_from_spec(spec)->duration();
+  so.textures.seed = texture_seed;
   return sim::Sequence(sim::path_from_spec(spec), so);
 }
 
@@ -418,11 +419,8 @@ TEST_CASE("BIT-VIO: the ambiguity noise keeps BIT-VO's coupled rotation errors o
   // after 1 s without an update (19 % short) pulls the filter away: 7 % of
   // the path, 11 times IMU-only (docs/results.md). With ambiguity_sigma_rad
   // 0.01 the poses fit their covariance and the filter stays metric.
-  sim::SequenceOptions so;
-  so.duration_s = sim::path_from_spec("B")->duration();
-  so.textures.seed = 2;
-  auto run_b = [&](double sigma) {
-    sim::Sequence seq(sim::path_from_spec("B"), so);
+  auto run_b = [](double sigma) {
+    sim::Sequence seq = make_sequence("B", 0, 2);
     pipeline::SimSource src(seq, "B");
     pipeline::VioRunOptions o;
     o.ambiguity_sigma_rad = sigma;

@@ -168,13 +168,11 @@ int cmd_vo(const VoArgs& a, const bitvio_cli::SimArgs& sim) {
     std::printf("%s", bitvo::describe_options(bitvo::OdometryOptions{}).c_str());
     return 0;
   }
-  bitvo::OdometryOptions odometry;
-  bitvio_cli::apply_bitvo_options(a.bitvo, &odometry);  // bad options fail before the sequence is rendered
+  pipeline::VoRunOptions o;
+  bitvio_cli::apply_bitvo_options(a.bitvo, &o.odometry);  // bad options fail before the sequence is rendered
   std::unique_ptr<sim::Sequence> seq;
   std::string label;
   std::unique_ptr<pipeline::FrameSource> src = open_source(a.dataset, sim, seq, &label);
-  pipeline::VoRunOptions o;
-  o.odometry = odometry;
   o.noise = a.noise;
   o.front_end.fast_threshold = a.fast_threshold;
   o.front_end.max_corners = a.max_corners;
