@@ -517,6 +517,60 @@ TEST_CASE("pose: noise-free data converge from a perturbed prior to the true pos
   }
 }
 
+TEST_CASE("pose: a rotation prior pulls the pose by its information against the map's", "[bitvo][pose]") {
+  // Noise-free points put the map's optimum at the truth; a prior at
+  // q_true * Exp(delta) with sigma moves the optimum, to first order, to
+  // (I_map + P)^-1 P [0; delta] with I_map the map's information (the inverse
+  // of its covariance) and P = diag(0, 0, 0, 1/sigma^2 x 3).
+  std::mt19937_64 rng(11);
+  const bitvo::SE3 T = test_pose();
+  const auto p = make_points(T, 150, rng);
+  const auto xn = observe(T, p, rng, 0.0);
+  bitvo::PoseOptions o;
+  const bitvo::PoseResult map_only = bitvo::optimize_pose(p, xn, T, o);
+  REQUIRE(map_only.status == bitvo::PoseStatus::Ok);
+  const Mat6 I_map = map_only.covariance.inverse();
+  const Eigen::Vector3d delta(1e-3, -2e-3, 0.5e-3);  // rad
+  bitvo::RotationPrior prior;
+  prior.q_v_c = (T.q * bitvo::exp_so3(delta)).normalized();
+  for (double sigma : {1e-4, 3e-4, 1e-3}) {
+    prior.sigma_rad = sigma;
+    Mat6 P = Mat6::Zero();
+    P.bottomRightCorner<3, 3>() = Eigen::Matrix3d::Identity() / (sigma * sigma);
+    Vec6 z = Vec6::Zero();
+    z.tail<3>() = delta;
+    const Vec6 expected = (I_map + P).ldlt().solve(P * z);
+    const bitvo::PoseResult r = bitvo::optimize_pose(p, xn, T, o, &prior);
+    REQUIRE(r.status == bitvo::PoseStatus::Ok);
+    const Vec6 e = pose_error(r.T_v_c, T);
+    INFO("sigma " << sigma << ": moved " << e.transpose() << ", expected " << expected.transpose());
+    REQUIRE((e - expected).norm() < 0.01 * expected.norm());
+    REQUIRE(expected.tail<3>().norm() > 0.3 * delta.norm());  // the prior matters in this case
+    // The covariance stays the map's (the prior's information is the gyro's).
+    REQUIRE(max_abs(r.covariance - map_only.covariance) < 0.05 * max_abs(map_only.covariance));
+  }
+  // A vanishing prior changes nothing; an overwhelming one sets the rotation.
+  prior.sigma_rad = 1e3;
+  REQUIRE(pose_error(bitvo::optimize_pose(p, xn, T, o, &prior).T_v_c, T).norm() < 1e-9);
+  prior.sigma_rad = 1e-9;
+  const bitvo::PoseResult tight = bitvo::optimize_pose(p, xn, T, o, &prior);
+  REQUIRE((bitvo::log_so3(prior.q_v_c.conjugate() * tight.T_v_c.q)).norm() < 1e-6);
+  // q and -q are the same prior.
+  prior.sigma_rad = 1e-3;
+  const bitvo::SE3 a = bitvo::optimize_pose(p, xn, T, o, &prior).T_v_c;
+  prior.q_v_c.coeffs() = -prior.q_v_c.coeffs();
+  const bitvo::SE3 b = bitvo::optimize_pose(p, xn, T, o, &prior).T_v_c;
+  REQUIRE(pose_error(a, b).norm() < 1e-9);
+  // Invalid priors are refused.
+  for (double bad : {0.0, -1.0, std::nan("")}) {
+    prior.sigma_rad = bad;
+    REQUIRE_THROWS_AS(bitvo::optimize_pose(p, xn, T, o, &prior), std::invalid_argument);
+  }
+  prior.sigma_rad = 1e-3;
+  prior.q_v_c.coeffs() << std::nan(""), 0, 0, 1;
+  REQUIRE_THROWS_AS(bitvo::optimize_pose(p, xn, T, o, &prior), std::invalid_argument);
+}
+
 TEST_CASE("pose: predicted covariance matches the Monte Carlo error covariance", "[bitvo][pose]") {
   std::mt19937_64 rng(2024);
   const bitvo::SE3 T = test_pose();

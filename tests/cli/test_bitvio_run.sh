@@ -56,12 +56,17 @@ CHECKS=$((CHECKS + 1))
 # Fusion from 2.4 s, a relative pose every 0.2 s: 6 tried, 3 applied.
 [ "$(jget "$R" sequences.0.bitvio.updates)" -ge 3 ] || fail "too few fused poses: $(jget "$R" sequences.0.bitvio.updates)"
 
-# JSON on stdout, no plots, absolute mode.
-run "$BITVIO" run C --duration 3.6 --mode absolute --no-progress --json
+# JSON on stdout, no plots, absolute mode, gyro-aided BIT-VO.
+run "$BITVIO" run C --duration 3.6 --mode absolute --no-progress --json --gyro-aided
 expect_eq "json exit code" "$RC" 0
 echo "$OUT" >"$T/j.json"
 expect_eq "json mode" "$(jget "$T/j.json" mode)" absolute
 expect_eq "json name" "$(jget "$T/j.json" sequences.0.name)" C
+expect_eq "gyro_aided in the report" "$(jget "$T/j.json" gyro_aided)" true
+expect_eq "gyro_aided off by default" "$(jget "$R" gyro_aided)" false
+expect_eq "gyro frames = tracked - 1" "$(jget "$T/j.json" sequences.0.bitvo.gyro_frames)" \
+  "$(($(jget "$T/j.json" sequences.0.bitvo.tracked) - 1))"
+expect_eq "no gyro frames by default" "$(jget "$R" sequences.0.bitvo.gyro_frames)" 0
 
 # A sequence without an IMU is refused by name; EuRoC V1_01's excerpt has one.
 EUROC="$SRC/../shared/data/euroc/V1_01_easy_head"

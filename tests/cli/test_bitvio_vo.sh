@@ -58,6 +58,19 @@ expect_error "bitvo option form" "--bitvo" "KEY=VALUE" -- "$BITVIO" vo C --durat
 expect_error "bitvo option value" "--bitvo" "whole number" -- "$BITVIO" vo C --duration 0.1 --bitvo ba_window=2.5
 expect_error "bitvo option on run" "--bitvo" "huber_px" -- "$BITVIO" run C --duration 0.1 --bitvo pose.huber_px=0
 
+# Gyro-aided tracking: every tracked pose after the first map's own has the
+# gyro prior, no sample is at fault, and the summaries say which mode ran.
+run "$BITVIO" vo C --duration 2.5 --out "$T/g" --no-progress --gyro-aided --json
+expect_eq "vo --gyro-aided exit code" "$RC" 0
+echo "$OUT" >"$T/g.json"
+expect_eq "gyro_aided in the summary" "$(jget "$T/g/summary.json" gyro_aided)" true
+expect_eq "gyro_aided off by default" "$(jget "$T/c/summary.json" gyro_aided)" false
+expect_eq "gyro frames = tracked - 1" "$(jget "$T/g.json" gyro_frames)" "$(($(jget "$T/g.json" tracked) - 1))"
+expect_eq "gyro faults" "$(jget "$T/g.json" gyro_faults)" 0
+mkdir -p "$T/noimu/mav0"
+ln -s "$EUROC/mav0/cam0" "$T/noimu/mav0/cam0"
+expect_error "gyro-aided without an IMU" "noimu: --gyro-aided needs an IMU" -- "$BITVIO" vo "$T/noimu" --gyro-aided
+
 # The real EuRoC excerpt (40 frames at 20 Hz): runs, says why it has no pose.
 run "$BITVIO" vo "$EUROC" --no-progress
 expect_eq "euroc exit code" "$RC" 0

@@ -32,6 +32,11 @@ inline Json stats_json(const eval::ErrorStats& s) {
   return o;
 }
 
+// `--gyro-aided`: the gyro's rotation between frames as a prior of BIT-VO's
+// tracking (pipeline::VoRunOptions::gyro_aided).
+inline constexpr const char* kGyroAidedHelp =
+    "gyro-aided tracking: the IMU's rotation between frames is a prior of each BIT-VO pose (default off)";
+
 // `--bitvo KEY=VALUE` (repeatable): BIT-VO's options by name
 // (bitvo/option_table.hpp), applied in order, then validated, so a bad name,
 // value or range fails naming the option. `--bitvo list` prints the keys with

@@ -148,6 +148,7 @@ struct VoArgs {
   std::string dataset, out, noise = "off";
   int fast_threshold = kernels::FrontEndOptions{}.fast_threshold, max_corners = kernels::FrontEndOptions{}.max_corners;
   bool no_progress = false, json = false;
+  bool gyro_aided = false;         // --gyro-aided
   std::vector<std::string> bitvo;  // --bitvo KEY=VALUE
 };
 
@@ -176,6 +177,9 @@ int cmd_vo(const VoArgs& a, const bitvio_cli::SimArgs& sim) {
   o.noise = a.noise;
   o.front_end.fast_threshold = a.fast_threshold;
   o.front_end.max_corners = a.max_corners;
+  o.gyro_aided = a.gyro_aided;
+  if (o.gyro_aided && !src->imu())
+    throw std::invalid_argument(label + ": --gyro-aided needs an IMU, and the sequence has none (EuRoC: mav0/imu0)");
   std::ofstream frames, est;
   if (!a.out.empty()) {
     bitvio_cli::make_dir(a.out);
@@ -204,6 +208,7 @@ int cmd_vo(const VoArgs& a, const bitvio_cli::SimArgs& sim) {
   Json j = Json::object();
   j.set("sequence", label);
   j.set("bitvo_options", bitvio_cli::bitvo_options_json(a.bitvo));
+  j.set("gyro_aided", a.gyro_aided);
   j.set("frames", static_cast<unsigned long long>(r.frames));
   j.set("tracked", static_cast<unsigned long long>(r.tracked));
   j.set("lost", static_cast<unsigned long long>(r.lost));
@@ -218,6 +223,10 @@ int cmd_vo(const VoArgs& a, const bitvio_cli::SimArgs& sim) {
     ate.set("scale", r.ate_sim3->alignment.s);
     ate.set("share_of_length", r.path_length_m > 0 ? r.ate_sim3->ate_trans_m.rmse / r.path_length_m : 0.0);
     j.set("ate_sim3", ate);
+  }
+  if (a.gyro_aided) {
+    j.set("gyro_frames", static_cast<unsigned long long>(r.gyro_frames));
+    j.set("gyro_faults", static_cast<unsigned long long>(r.gyro_faults));
   }
   j.set("median_host_us", r.median_host_us);
   j.set("median_frontend_us", r.median_frontend_us);
@@ -276,6 +285,7 @@ int main(int argc, char** argv) {
   voc->add_flag("--no-progress", va.no_progress, "no progress bar");
   voc->add_flag("--json", va.json, "print the summary as JSON");
   voc->add_option("--bitvo", va.bitvo, bitvio_cli::kBitvoOptionHelp)->type_name("KEY=VALUE");
+  voc->add_flag("--gyro-aided", va.gyro_aided, bitvio_cli::kGyroAidedHelp);
   bitvio_cli::add_sim_options(voc, vsa);
   bitvio_cli::RunArgs ra;
   auto* runc = app.add_subcommand("run", "the whole BIT-VIO pipeline (front end, BIT-VO, iterated EKF) on sequences; none: the suite A..H");

@@ -272,6 +272,8 @@ Json sequence_json(const std::string& name, const pipeline::VioRunResult& r, con
   vo.set("lost", static_cast<unsigned long long>(r.vo.lost));
   vo.set("maps", r.vo.maps);
   vo.set("first_pose_s", r.vo.first_pose_s);
+  vo.set("gyro_frames", static_cast<unsigned long long>(r.vo.gyro_frames));  // 0 unless --gyro-aided
+  vo.set("gyro_faults", static_cast<unsigned long long>(r.vo.gyro_faults));
   j.set("bitvo", std::move(vo));
   Json vio = ate_json(r.bitvio_se3, L, r.jitter_bitvio_m);
   vio.set("align", "se3");
@@ -541,6 +543,7 @@ void add_run_options(CLI::App* c, RunArgs& a) {
   c->add_option("--noise", a.noise, "emulator noise: off | device (default off)");
   c->add_flag("--no-progress", a.no_progress, "no progress bar");
   c->add_option("--bitvo", a.bitvo, kBitvoOptionHelp)->type_name("KEY=VALUE");
+  c->add_flag("--gyro-aided", a.gyro_aided, std::string(kGyroAidedHelp) + "; the filter's gyro bias is subtracted");
   c->add_flag("--no-plots", a.no_plots, "no PNG plots (no gnuplot needed)");
   c->add_flag("--json", a.json, "print the report as JSON");
   add_sim_options(c, a.sim);
@@ -594,6 +597,7 @@ int cmd_run(const RunArgs& a) {
   o.relative_interval_s = a.relative_interval;
   o.vo_latency_s = a.vo_latency;
   o.vo.noise = a.noise;
+  o.vo.gyro_aided = a.gyro_aided;
   o.vo_covariance_scale = a.vo_covariance_scale;
   o.relative_scale_sigma = a.relative_scale_sigma;
   o.ambiguity_sigma_rad = a.ambiguity_sigma;
@@ -655,6 +659,7 @@ int cmd_run(const RunArgs& a) {
   report.set("relative_interval_s", o.relative_interval_s);
   report.set("vo_latency_s", o.vo_latency_s);
   report.set("bitvo_options", bitvo_options_json(a.bitvo));
+  report.set("gyro_aided", a.gyro_aided);
   report.set("fault_options", fault_options_json(source_faults, o.vo_faults));
   report.set("sequences", std::move(seqs));
   const std::string text = report.dump();  // checks every number is finite

@@ -59,6 +59,7 @@ struct RunArgs {
   bool estimate_p_i_c = pipeline_defaults().ekf.estimate_p_i_c;             // camera-in-IMU translation in the state
   double extrinsic_sigma = pipeline_defaults().extrinsic_translation_sigma; // m, its prior when estimated
   bool no_progress = false, json = false, no_plots = false;
+  bool gyro_aided = pipeline_defaults().vo.gyro_aided;                     // gyro rotation prior in BIT-VO's tracking
   std::vector<std::string> bitvo;     // --bitvo KEY=VALUE: BIT-VO's options by name
   SimArgs sim;
   FaultArgs faults;

@@ -37,6 +37,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <cstdint>
 #include <vector>
 
@@ -151,14 +152,28 @@ struct FrameStats {
   // along the camera's z); 0 without a pose. What a rotation error about x or
   // y trades against sideways translation (fusion::add_ambiguity_noise).
   double scene_depth = 0;
+  bool gyro_prior = false;     // tracking used the gyro's rotation (Odometry::process)
   double time_us = 0;          // host time spent on the frame (steady clock)
   InitStatus init_status = InitStatus::TooFewMatches;  // while initialising: the last attempt's verdict
+};
+
+// The camera's rotation from the previous frame's stamp to this frame's, as a
+// gyro measures it (gyro-aided tracking): q_cprev_c maps this frame's camera
+// into the previous frame's; sigma_rad is the std of its error per axis.
+struct RotationIncrement {
+  Eigen::Quaterniond q_cprev_c = Eigen::Quaterniond::Identity();
+  double sigma_rad = 0;  // rad, > 0 and finite, else the increment counts as missing
 };
 
 class Odometry {
  public:
   explicit Odometry(const OdometryOptions& o = {});
-  FrameStats process(const readout::SensorFrame& f);
+  // With `gyro` on every frame, tracking adds the rotation since the last
+  // tracked pose (the increments chained, their variances summed) as a prior
+  // (bitvo::RotationPrior): the map alone weakly tells a rotation from the
+  // sideways translation it mimics (docs/bitvo.md). A frame without one (or
+  // with an invalid one) breaks the chain until the next tracked pose.
+  FrameStats process(const readout::SensorFrame& f, const RotationIncrement* gyro = nullptr);
   const OdometryOptions& options() const { return opt_; }
   int map_points() const;
   int keyframes() const { return static_cast<int>(kfs_.size()); }
@@ -247,6 +262,12 @@ class Odometry {
   SE3 T_last_;              // last tracked pose
   int64_t t_last_ns_ = 0;
   Eigen::Vector3d v_rot_ = Eigen::Vector3d::Zero(), v_trans_ = Eigen::Vector3d::Zero();  // per second
+  // Gyro rotation since T_last_ (q_clast_c) and its variance, per axis (rad^2);
+  // gyro_ok_ while every frame since brought an increment.
+  Eigen::Quaterniond gyro_q_ = Eigen::Quaterniond::Identity();
+  double gyro_var_ = 0;
+  bool gyro_ok_ = false;
+  void set_last_pose(const SE3& T);  // T_last_ and t_last_ns_, and restarts the gyro chain
   int lost_ = 0;
 };
 

@@ -19,6 +19,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <cstdint>
 #include <vector>
 
@@ -65,11 +66,24 @@ struct PoseResult {
   double final_cost = 0;        // the same after the last pass (over that pass' points)
 };
 
+// A measured rotation of the camera (gyro-aided tracking): q_v_c = q * Exp(e)
+// with e ~ N(0, sigma_rad^2 I) in the c frame. Its residual is
+// 2 vec(q^-1 * q_v_c) / sigma_rad (the sign of the scalar part made positive),
+// Log(q^-1 * q_v_c) / sigma_rad to first order.
+struct RotationPrior {
+  Eigen::Quaterniond q_v_c = Eigen::Quaterniond::Identity();
+  double sigma_rad = 0;  // rad, > 0 and finite
+};
+
 // Tracking: T_v_c from matched map points, starting at the prior (motion model).
+// With `rotation` the cost gains its residual; the covariance stays that of
+// the points alone (the measured rotation's information belongs to whoever
+// measured it, e.g. a filter that integrates the same gyro).
 // Single thread, never prints.
-// Throws std::invalid_argument only for invalid options.
+// Throws std::invalid_argument for invalid options or a rotation prior whose
+// sigma is not finite and positive or whose quaternion is not finite.
 PoseResult optimize_pose(const std::vector<Eigen::Vector3d>& p_v, const std::vector<Eigen::Vector2d>& xn,
-                         const SE3& T_v_c_prior, const PoseOptions& o);
+                         const SE3& T_v_c_prior, const PoseOptions& o, const RotationPrior* rotation = nullptr);
 
 // The residual r (px, not whitened) of one observation and its Jacobians:
 // J_pose = dr/d[dp; dtheta] (2x6, convention above), J_point = dr/dp_v (2x3).

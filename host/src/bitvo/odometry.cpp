@@ -101,7 +101,15 @@ SE3 Odometry::predict(int64_t t_ns) const {
   return T_last_ * SE3{exp_so3(v_rot_ * dt), v_trans_ * dt};
 }
 
-FrameStats Odometry::process(const readout::SensorFrame& f) {
+void Odometry::set_last_pose(const SE3& T) {
+  T_last_ = T;
+  t_last_ns_ = t_frame_ns_;
+  gyro_q_ = Eigen::Quaterniond::Identity();
+  gyro_var_ = 0;
+  gyro_ok_ = true;
+}
+
+FrameStats Odometry::process(const readout::SensorFrame& f, const RotationIncrement* gyro) {
   const auto start = std::chrono::steady_clock::now();
   FrameStats s;
   s.t_ns = f.t_ns;
@@ -116,7 +124,15 @@ FrameStats Odometry::process(const readout::SensorFrame& f) {
   if (have_stamp_ && f.t_ns <= last_t_ns_) {
     s.status = TrackingStatus::BadTimestamp;
     s.T_v_c = T_last_;
+    gyro_ok_ = false;  // the increments no longer line up with the frames
     return finish();
+  }
+  if (gyro && std::isfinite(gyro->sigma_rad) && gyro->sigma_rad > 0 && gyro->q_cprev_c.coeffs().allFinite() &&
+      gyro->q_cprev_c.norm() > 1e-12) {
+    gyro_q_ = (gyro_q_ * gyro->q_cprev_c.normalized()).normalized();
+    gyro_var_ += gyro->sigma_rad * gyro->sigma_rad;
+  } else {
+    gyro_ok_ = false;
   }
   have_stamp_ = true;
   last_t_ns_ = f.t_ns;
@@ -225,8 +241,7 @@ void Odometry::try_initialize(FrameStats& s) {
   v_rot_ = log_so3(d.q) / dt;
   v_trans_ = d.p / dt;
   have_velocity_ = true;
-  T_last_ = T1;
-  t_last_ns_ = t_frame_ns_;
+  set_last_pose(T1);
   inliers_at_kf_ = static_cast<int>(P.size());
   last_kf_frame_ = frame_;
   set_kf_depth(median_depth(T1));
@@ -276,7 +291,15 @@ void Odometry::track(FrameStats& s) {
     P.push_back(points_[static_cast<size_t>(qpt[static_cast<size_t>(x.query)])].p_v / u);
     X.push_back(kp_xn_[static_cast<size_t>(x.train)]);
   }
-  PoseResult pr = optimize_pose(P, X, SE3{T_pred.q, T_pred.p / u}, opt_.pose);
+  SE3 T_start{T_pred.q, T_pred.p / u};
+  RotationPrior rot;
+  const bool use_gyro = gyro_ok_ && gyro_var_ > 0;
+  if (use_gyro) {
+    rot.q_v_c = (T_last_.q * gyro_q_).normalized();
+    rot.sigma_rad = std::sqrt(gyro_var_);
+    T_start.q = rot.q_v_c;  // the gyro predicts the rotation better than constant velocity
+  }
+  PoseResult pr = optimize_pose(P, X, T_start, opt_.pose, use_gyro ? &rot : nullptr);
   pr.T_v_c.p *= u;
   pr.covariance.topRows<3>() *= u;  // [dp; dtheta]: dp is in units of u
   pr.covariance.leftCols<3>() *= u;
@@ -291,6 +314,7 @@ void Odometry::track(FrameStats& s) {
   }
   s.status = TrackingStatus::Tracking;
   s.pose_valid = true;
+  s.gyro_prior = use_gyro;
   s.scene_depth = kf_depth_;
   s.T_v_c = pr.T_v_c;
   s.covariance = pr.covariance;
@@ -325,8 +349,7 @@ void Odometry::track(FrameStats& s) {
     v_trans_ = d.p / dt;
     have_velocity_ = true;
   }
-  T_last_ = pr.T_v_c;
-  t_last_ns_ = t_frame_ns_;
+  set_last_pose(pr.T_v_c);
 
   s.track_matches = update_tracks(used);
 

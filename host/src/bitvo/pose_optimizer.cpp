@@ -8,6 +8,7 @@
 // Huber loss only guards the solve; the Monte Carlo test shows it is consistent).
 #include "bitvo/pose_optimizer.hpp"
 
+#include <ceres/autodiff_cost_function.h>
 #include <ceres/cost_function.h>
 #include <ceres/manifold.h>
 #include <ceres/problem.h>
@@ -18,6 +19,7 @@
 #include <cmath>
 #include <cstddef>
 #include <deque>
+#include <memory>
 #include <stdexcept>
 #include <string>
 #include <utility>
@@ -315,11 +317,33 @@ class PoseBatchCost final : public ceres::CostFunction {
   double fx_w_, fy_w_, huber_w_, min_depth_;
 };
 
+// The rotation prior's residual (RotationPrior) on the quaternion block (x y z w).
+struct RotationPriorResidual {
+  double a[4];  // the prior's conjugate, x y z w
+  double w;     // 2 / sigma
+  template <typename T>
+  bool operator()(const T* q, T* r) const {
+    // d = a * q (Hamilton), a = conj(q_prior): the rotation from the prior to q.
+    const T dx = a[3] * q[0] + a[0] * q[3] + a[1] * q[2] - a[2] * q[1];
+    const T dy = a[3] * q[1] - a[0] * q[2] + a[1] * q[3] + a[2] * q[0];
+    const T dz = a[3] * q[2] + a[0] * q[1] - a[1] * q[0] + a[2] * q[3];
+    const T dw = a[3] * q[3] - a[0] * q[0] - a[1] * q[1] - a[2] * q[2];
+    const T k = dw < T(0) ? T(-w) : T(w);  // q and -q are one rotation
+    r[0] = k * dx;
+    r[1] = k * dy;
+    r[2] = k * dz;
+    return true;
+  }
+};
+
 }  // namespace
 
 PoseResult optimize_pose(const std::vector<Eigen::Vector3d>& p_v, const std::vector<Eigen::Vector2d>& xn,
-                         const SE3& T_v_c_prior, const PoseOptions& o) {
+                         const SE3& T_v_c_prior, const PoseOptions& o, const RotationPrior* rotation) {
   o.validate();
+  if (rotation && !(std::isfinite(rotation->sigma_rad) && rotation->sigma_rad > 0 &&
+                    rotation->q_v_c.coeffs().allFinite() && rotation->q_v_c.norm() > 1e-12))
+    throw std::invalid_argument("optimize_pose: the rotation prior needs a finite quaternion and sigma_rad > 0");
   PoseResult res;
   res.T_v_c = T_v_c_prior;
   const size_t n = p_v.size();
@@ -363,6 +387,12 @@ PoseResult optimize_pose(const std::vector<Eigen::Vector3d>& p_v, const std::vec
     costs.emplace_back(std::move(cp), std::move(cx), fx_w, fy_w, huber_w, o.min_depth);
   }
 
+  std::unique_ptr<ceres::CostFunction> prior_cost;  // outlives the problem, like costs
+  if (rotation) {
+    const Eigen::Quaterniond c = rotation->q_v_c.normalized().conjugate();
+    prior_cost = std::make_unique<ceres::AutoDiffCostFunction<RotationPriorResidual, 3, 4>>(
+        new RotationPriorResidual{{c.x(), c.y(), c.z(), c.w()}, 2.0 / rotation->sigma_rad});
+  }
   ceres::Problem::Options po;
   po.cost_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   po.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
@@ -371,6 +401,7 @@ PoseResult optimize_pose(const std::vector<Eigen::Vector3d>& p_v, const std::vec
   problem.AddParameterBlock(q, 4, &manifold);
   problem.AddParameterBlock(p, 3);
   for (auto& c : costs) problem.AddResidualBlock(&c, nullptr, q, p);  // the Huber loss is inside the cost
+  if (prior_cost) problem.AddResidualBlock(prior_cost.get(), nullptr, q);
 
   ceres::Solver::Options so;
   so.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;  // 6 unknowns: the normal equations are cheapest

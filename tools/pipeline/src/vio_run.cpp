@@ -325,6 +325,7 @@ class Vio {
   double fusion_start_s() const { return fusion_start_s_; }
   double lambda_initial() const { return lambda_initial_; }
   double lambda() const { return ekf_.state().lambda; }
+  const Vector3d& gyro_bias() const { return ekf_.state().b_g; }  // zero until the filter starts
   const Vector3d& p_i_c_calibration() const { return p_i_c_; }
   const Vector3d& p_i_c() const { return ekf_.state().p_i_c; }
   Vector3d p_i_c_sigma() const {
@@ -951,7 +952,7 @@ VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::functi
   const std::optional<ImuInfo> imu = src.imu();
   if (!imu) throw std::invalid_argument(src.name() + ": the sequence has no IMU (BIT-VIO needs one; bitvio vo runs BIT-VO alone)");
   const auto wall0 = std::chrono::steady_clock::now();
-  VoRunner vo(src.camera(), o.vo);
+  VoRunner vo(src.camera(), o.vo, imu);
   vo.reserve(src.size());
   Vio vio(o, *imu);
   VioRunResult r;
@@ -963,6 +964,7 @@ VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::functi
   std::optional<int64_t> t0, t1;
   VoFaultInjector vo_faults(o.vo_faults);
   while (src.next(sf)) {
+    vo.set_gyro_bias(vio.gyro_bias());  // gyro-aided tracking subtracts the filter's estimate
     VoFrame vf = vo.process(sf);
     const VoFault fault = vo_faults.apply(sf, &vf, vio.lambda());
     VioFrame f = vio.step(sf, vf);
