@@ -108,7 +108,7 @@ TEST_CASE("gyro integration: the rotation between frames matches the simulator's
   INFO(frames << " frames, turned " << turned << " rad, worst error " << worst << " rad");
   REQUIRE(frames > 1000);
   REQUIRE(turned > 1.0);    // E turns by 90 degrees
-  REQUIRE(worst < 3e-6);    // linear rates over 2.5 ms steps (the hold of the last rate alone: 1e-4)
+  REQUIRE(worst < 3e-6);    // linear rates over 2.5 ms steps (holding each rate instead gave 1e-4)
 }
 
 TEST_CASE("gyro integration: a bad sample or no held rate gives none", "[pipeline][vo]") {

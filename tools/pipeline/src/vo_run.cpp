@@ -91,10 +91,7 @@ VoFrame VoRunner::process(const SourceFrame& sf) {
   VoFrame vf;
   vf.frontend_us = std::chrono::duration<double, std::micro>(t1 - t0).count();
   vf.device_time_us = frame.cost.device_time_us;
-  std::optional<bitvo::RotationIncrement> gyro;
-  if (opt_.gyro_aided) {
-    gyro = gyro_increment(sf);
-  }
+  const std::optional<bitvo::RotationIncrement> gyro = opt_.gyro_aided ? gyro_increment(sf) : std::nullopt;
   vf.stats = vo_.process(frame, gyro ? &*gyro : nullptr);
   if (vf.stats.gyro_prior) ++r_.gyro_frames;
   vf.gt_T_w_c = sf.gt_T_w_c;
