@@ -110,3 +110,17 @@ TEST_CASE("bitvo options: bad assignments are refused naming them") {
   REQUIRE_THROWS(bitvo::set_option(o, "ba_window=3q"));
   REQUIRE(o.ba_window == bitvo::OdometryOptions{}.ba_window);
 }
+
+TEST_CASE("bitvo options: the starving promotion angles must lie within the normal one") {
+  bitvo::OdometryOptions o;
+  REQUIRE_NOTHROW(o.validate());
+  o.gyro_starving_parallax_deg = o.new_point_min_parallax_deg;  // the upper end is allowed
+  REQUIRE_NOTHROW(o.validate());
+  o.gyro_starving_parallax_deg = 1.01 * o.new_point_min_parallax_deg;
+  REQUIRE_THROWS_WITH(o.validate(), Catch::Contains("gyro_starving_parallax_deg"));
+  o.gyro_starving_parallax_deg = 0.0;
+  REQUIRE_THROWS_WITH(o.validate(), Catch::Contains("gyro_starving_parallax_deg"));
+  o = bitvo::OdometryOptions{};
+  o.starving_parallax_deg = -1.0;
+  REQUIRE_THROWS_WITH(o.validate(), Catch::Contains("starving_parallax_deg"));
+}

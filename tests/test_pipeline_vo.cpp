@@ -176,3 +176,17 @@ TEST_CASE("gyro-aided BIT-VO on suite A in the room of texture seed 2: ATE <= 1.
   REQUIRE(r.gyro_faults == 0);
   REQUIRE(r.gyro_frames + 1 == r.tracked);  // every tracked frame but the first map's own
 }
+
+TEST_CASE("gyro-aided BIT-VO through suite E's turn in the room of texture seed 3: ATE <= 3 % of the path", "[pipeline][vo]") {
+  // In the 90-degree turn the map runs short. With the gyro's rotation the
+  // starving map promotes tracks from gyro_starving_parallax_deg (0.5 deg);
+  // from the unaided 1 deg this run ended at 11 % (docs/bitvo.md).
+  pipeline::VoRunOptions o;
+  o.gyro_aided = true;
+  const pipeline::VoRunResult r = run("E", o, 3);
+  REQUIRE(r.ate_sim3.has_value());
+  INFO("ATE " << r.ate_sim3->ate_trans_m.rmse << " m, path " << r.path_length_m << " m");
+  REQUIRE(r.ate_sim3->ate_trans_m.rmse <= 0.03 * r.path_length_m);
+  REQUIRE(r.lost == 0);
+  REQUIRE(r.maps == 1);
+}

@@ -101,6 +101,11 @@ struct OdometryOptions {
   // few dozen points unless new ones come in early (30 lost scale on suite E).
   int starving_inliers = 100;               // >= min_inliers
   double starving_parallax_deg = 1.0;       // deg, in (0, new_point_min_parallax_deg]
+  // The same while tracking with the gyro's rotation (FrameStats::gyro_prior):
+  // the keyframes' rotations then hold, so the rotation-compensated angle is
+  // right at smaller angles, and a turn's map refills sooner (unaided, 0.5
+  // does not help: docs/bitvo.md).
+  double gyro_starving_parallax_deg = 0.5;  // deg, in (0, new_point_min_parallax_deg]
   double kf_min_tracked_share = 0.6;   // keyframe when inliers / inliers at the last keyframe drop below, (0, 1]
   double kf_baseline_ratio = 0.05;     // keyframe when baseline / median depth exceeds, > 0
   int kf_max_frames = 20;              // keyframe at least every this many frames, >= 1

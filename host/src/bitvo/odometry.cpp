@@ -51,6 +51,8 @@ void OdometryOptions::validate() const {
   need(starving_inliers >= min_inliers, "starving_inliers must be >= min_inliers");
   need(starving_parallax_deg > 0 && starving_parallax_deg <= new_point_min_parallax_deg,
        "starving_parallax_deg must be in (0, new_point_min_parallax_deg]");
+  need(gyro_starving_parallax_deg > 0 && gyro_starving_parallax_deg <= new_point_min_parallax_deg,
+       "gyro_starving_parallax_deg must be in (0, new_point_min_parallax_deg]");
   need(kf_min_tracked_share > 0 && kf_min_tracked_share <= 1, "kf_min_tracked_share must be in (0, 1]");
   need(kf_baseline_ratio > 0, "kf_baseline_ratio must be > 0");
   need(kf_max_frames >= 1, "kf_max_frames must be >= 1");
@@ -457,7 +459,8 @@ void Odometry::promote_tracks(FrameStats& s) {
   // Window ids are increasing, so "left" is "older than the first".
   const int64_t oldest = kfs_.front().id;
   for (Track& t : tracks_) std::erase_if(t.kf_obs, [oldest](const auto& o) { return o.first < oldest; });
-  const double min_deg = s.inliers < opt_.starving_inliers ? opt_.starving_parallax_deg : opt_.new_point_min_parallax_deg;
+  const double starving_deg = s.gyro_prior ? opt_.gyro_starving_parallax_deg : opt_.starving_parallax_deg;
+  const double min_deg = s.inliers < opt_.starving_inliers ? starving_deg : opt_.new_point_min_parallax_deg;
   const double cos_min = std::cos(min_deg * kDeg);
   const double u = unit_;
   std::vector<Track> keep;
