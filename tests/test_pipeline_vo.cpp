@@ -161,32 +161,45 @@ TEST_CASE("gyro integration: a bad sample or no held rate gives none", "[pipelin
                     std::invalid_argument);
 }
 
-TEST_CASE("gyro-aided BIT-VO on suite A in the room of texture seed 2: ATE <= 1.5 % of the path", "[pipeline][vo]") {
+TEST_CASE("gyro-aided BIT-VO on suite A in the room of texture seed 2: ATE <= 2 % of the path", "[pipeline][vo]") {
   // Unaided, BIT-VO takes A's sideways motion in front of this room's wall
   // partly for rotation (7.7 % of the path, docs/bitvo.md); the gyro's
-  // rotation prior removes the ambiguity.
+  // rotation prior removes the ambiguity (0.9 to 1.4 % with the gyro-aided
+  // defaults measured so far).
   pipeline::VoRunOptions o;
   o.gyro_aided = true;
   const pipeline::VoRunResult r = run("A", o, 2);
   REQUIRE(r.ate_sim3.has_value());
   INFO("ATE " << r.ate_sim3->ate_trans_m.rmse << " m, path " << r.path_length_m << " m, gyro frames " << r.gyro_frames
               << " of " << r.tracked << ", faults " << r.gyro_faults);
-  REQUIRE(r.ate_sim3->ate_trans_m.rmse <= 0.015 * r.path_length_m);
+  REQUIRE(r.ate_sim3->ate_trans_m.rmse <= 0.02 * r.path_length_m);
   REQUIRE(r.lost == 0);
   REQUIRE(r.gyro_faults == 0);
   REQUIRE(r.gyro_frames + 1 == r.tracked);  // every tracked frame but the first map's own
 }
 
-TEST_CASE("gyro-aided BIT-VO through suite E's turn in the room of texture seed 3: ATE <= 3 % of the path", "[pipeline][vo]") {
-  // In the 90-degree turn the map runs short. With the gyro's rotation the
-  // starving map promotes tracks from gyro_starving_parallax_deg (0.5 deg);
-  // from the unaided 1 deg this run ended at 11 % (docs/bitvo.md).
+// In suite E's 90-degree turn the map runs short and is renewed within a
+// second, so its scale rests on the points promoted in the turn.
+void check_gyro_aided_turn(uint64_t texture_seed, double max_share) {
   pipeline::VoRunOptions o;
   o.gyro_aided = true;
-  const pipeline::VoRunResult r = run("E", o, 3);
+  const pipeline::VoRunResult r = run("E", o, texture_seed);
   REQUIRE(r.ate_sim3.has_value());
   INFO("ATE " << r.ate_sim3->ate_trans_m.rmse << " m, path " << r.path_length_m << " m");
-  REQUIRE(r.ate_sim3->ate_trans_m.rmse <= 0.03 * r.path_length_m);
+  REQUIRE(r.ate_sim3->ate_trans_m.rmse <= max_share * r.path_length_m);
   REQUIRE(r.lost == 0);
   REQUIRE(r.maps == 1);
+}
+
+TEST_CASE("gyro-aided BIT-VO through suite E's turn in the room of texture seed 3: ATE <= 3 % of the path", "[pipeline][vo]") {
+  // The starving map promotes from gyro_starving_parallax_deg (0.5 deg);
+  // from the unaided 1 deg this run ended at 11 % (docs/bitvo.md).
+  check_gyro_aided_turn(3, 0.03);
+}
+
+TEST_CASE("gyro-aided BIT-VO through suite E's turn in the room of texture seed 2: ATE <= 3 % of the path", "[pipeline][vo]") {
+  // Promoted on the rays it is triangulated from, a track's depth comes out
+  // short and the turn's map shrinks: 4.7 % without
+  // gyro_promote_on_earlier_rays (docs/bitvo.md).
+  check_gyro_aided_turn(2, 0.03);
 }

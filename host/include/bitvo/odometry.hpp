@@ -106,6 +106,13 @@ struct OdometryOptions {
   // right at smaller angles, and a turn's map refills sooner (unaided, 0.5
   // does not help: docs/bitvo.md).
   double gyro_starving_parallax_deg = 0.5;  // deg, in (0, new_point_min_parallax_deg]
+  // A track is triangulated from all its keyframe rays; promoted on the same
+  // rays, it is picked for the noise that widens its angle, so its depth
+  // comes out short, and in a turn, where the map is all new points, the
+  // scale shrinks. While tracking with the gyro's rotation the angle is
+  // judged without the newest ray (promotion one keyframe later). Unaided,
+  // the delay starves suite A's map (8.2 % on texture seed 1: docs/bitvo.md).
+  bool gyro_promote_on_earlier_rays = true;
   double kf_min_tracked_share = 0.6;   // keyframe when inliers / inliers at the last keyframe drop below, (0, 1]
   double kf_baseline_ratio = 0.05;     // keyframe when baseline / median depth exceeds, > 0
   int kf_max_frames = 20;              // keyframe at least every this many frames, >= 1

@@ -460,6 +460,7 @@ void Odometry::promote_tracks(FrameStats& s) {
   const int64_t oldest = kfs_.front().id;
   for (Track& t : tracks_) std::erase_if(t.kf_obs, [oldest](const auto& o) { return o.first < oldest; });
   const double starving_deg = s.gyro_prior ? opt_.gyro_starving_parallax_deg : opt_.starving_parallax_deg;
+  const bool earlier_rays = s.gyro_prior && opt_.gyro_promote_on_earlier_rays;
   const double min_deg = s.inliers < opt_.starving_inliers ? starving_deg : opt_.new_point_min_parallax_deg;
   const double cos_min = std::cos(min_deg * kDeg);
   const double u = unit_;
@@ -488,9 +489,10 @@ void Odometry::promote_tracks(FrameStats& s) {
       keep.push_back(std::move(t));
       continue;
     }
+    const size_t judged = earlier_rays ? poses.size() - 2 : poses.size() - 1;  // the last ray the angle is judged on
     const Eigen::Vector3d r0 = (poses.front().q * Eigen::Vector3d(xns.front().x(), xns.front().y(), 1.0)).normalized();
-    const Eigen::Vector3d r1 = (poses.back().q * Eigen::Vector3d(xns.back().x(), xns.back().y(), 1.0)).normalized();
-    if (r0.dot(r1) > cos_min) {
+    const Eigen::Vector3d r1 = (poses[judged].q * Eigen::Vector3d(xns[judged].x(), xns[judged].y(), 1.0)).normalized();
+    if (judged == 0 || r0.dot(r1) > cos_min) {
       keep.push_back(std::move(t));
       continue;
     }

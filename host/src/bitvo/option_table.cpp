@@ -84,6 +84,7 @@ const std::array kTable = {
     BITVO_OPTION(starving_inliers),
     BITVO_OPTION(starving_parallax_deg),
     BITVO_OPTION(gyro_starving_parallax_deg),
+    BITVO_OPTION(gyro_promote_on_earlier_rays),
     BITVO_OPTION(kf_min_tracked_share),
     BITVO_OPTION(kf_baseline_ratio),
     BITVO_OPTION(kf_max_frames),
