@@ -161,6 +161,25 @@ TEST_CASE("BIT-VIO on suite F: metric, below BIT-VO, and far smoother", "[pipeli
   CHECK(max_off < 0.05);
 }
 
+TEST_CASE("BIT-VIO on gyro-aided BIT-VO: suite B in the room of texture seed 2 within 1.5 % of the path", "[pipeline][vio]") {
+  // With unaided BIT-VO the filter gates most of B's relative poses there
+  // (their rotation errors pair with sideways translation) and ends at
+  // 7.4 % of the path (docs/results.md); the gyro prior removes that pairing.
+  sim::Sequence seq = make_sequence("B", 0, 2);
+  pipeline::SimSource src(seq, "B");
+  pipeline::VioRunOptions o;
+  o.vo.gyro_aided = true;
+  const pipeline::VioRunResult r = pipeline::run_vio(src, o);
+  REQUIRE(r.bitvio_se3.has_value());
+  INFO("BIT-VIO SE(3) " << r.bitvio_se3->ate_trans_m.rmse << " m, path " << r.vo.path_length_m << " m, updates "
+                        << r.updates << ", gyro frames " << r.vo.gyro_frames << " of " << r.vo.tracked);
+  REQUIRE(r.bitvio_se3->ate_trans_m.rmse <= 0.015 * r.vo.path_length_m);
+  REQUIRE(r.vo.gyro_frames + 1 == r.vo.tracked);
+  REQUIRE(r.vo.gyro_faults == 0);
+  REQUIRE(r.updates >= 10);
+  REQUIRE(all_finite(r.bitvio));
+}
+
 TEST_CASE("BIT-VIO: bad IMU samples are counted exactly, repaired or dropped, and the run stays sound",
           "[pipeline][vio]") {
   const double duration = 4.0;
