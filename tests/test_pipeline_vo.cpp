@@ -180,13 +180,13 @@ TEST_CASE("gyro-aided BIT-VO on suite A in the room of texture seed 2: ATE <= 2 
 
 // In suite E's 90-degree turn the map runs short and is renewed within a
 // second, so its scale rests on the points promoted in the turn.
-void check_gyro_aided_turn(uint64_t texture_seed, double max_share) {
+void check_gyro_aided_turn(uint64_t texture_seed) {
   pipeline::VoRunOptions o;
   o.gyro_aided = true;
   const pipeline::VoRunResult r = run("E", o, texture_seed);
   REQUIRE(r.ate_sim3.has_value());
   INFO("ATE " << r.ate_sim3->ate_trans_m.rmse << " m, path " << r.path_length_m << " m");
-  REQUIRE(r.ate_sim3->ate_trans_m.rmse <= max_share * r.path_length_m);
+  REQUIRE(r.ate_sim3->ate_trans_m.rmse <= 0.03 * r.path_length_m);
   REQUIRE(r.lost == 0);
   REQUIRE(r.maps == 1);
 }
@@ -194,12 +194,12 @@ void check_gyro_aided_turn(uint64_t texture_seed, double max_share) {
 TEST_CASE("gyro-aided BIT-VO through suite E's turn in the room of texture seed 3: ATE <= 3 % of the path", "[pipeline][vo]") {
   // The starving map promotes from gyro_starving_parallax_deg (0.5 deg);
   // from the unaided 1 deg this run ended at 11 % (docs/bitvo.md).
-  check_gyro_aided_turn(3, 0.03);
+  check_gyro_aided_turn(3);
 }
 
 TEST_CASE("gyro-aided BIT-VO through suite E's turn in the room of texture seed 2: ATE <= 3 % of the path", "[pipeline][vo]") {
   // Promoted on the rays it is triangulated from, a track's depth comes out
   // short and the turn's map shrinks: 4.7 % without
   // gyro_promote_on_earlier_rays (docs/bitvo.md).
-  check_gyro_aided_turn(2, 0.03);
+  check_gyro_aided_turn(2);
 }
