@@ -193,7 +193,8 @@ void check_gyro_aided_turn(uint64_t texture_seed) {
 
 TEST_CASE("gyro-aided BIT-VO through suite E's turn in the room of texture seed 3: ATE <= 3 % of the path", "[pipeline][vo]") {
   // The starving map promotes from gyro_starving_parallax_deg (0.5 deg);
-  // from the unaided 1 deg this run ended at 11 % (docs/bitvo.md).
+  // from 1 deg, before either gyro-aided promotion rule, this run ended at
+  // 11 % (docs/bitvo.md).
   check_gyro_aided_turn(3);
 }
 
