@@ -659,6 +659,68 @@ TEST_CASE("relative pose: the rotation-translation ambiguity adds the motions th
   REQUIRE(S0 == S);
 }
 
+TEST_CASE("relative pose: a pose whose rotation is fixed keeps the translation error given the rotation", "[fusion][relative]") {
+  // Independent: draw [t; r] ~ N(0, S) many times; the error of t given r is
+  // t - B r with B the regression of t on r fitted to the samples themselves
+  // (least squares), and its sample covariance must match the conditioned
+  // translation block. Also the closed form: the inverse of the translation
+  // block of S^-1.
+  std::mt19937_64 rng(47);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  // A pose covariance with the ambiguity's strong coupling of sideways
+  // translation and rotation about the other axis, as BIT-VO's.
+  Matrix6d A = Matrix6d::Random();
+  Matrix6d S = 1e-6 * (A * A.transpose() + 0.05 * Matrix6d::Identity());
+  fusion::add_ambiguity_noise(1.5, 0.01, &S);
+  Matrix6d C = S;
+  REQUIRE(fusion::condition_on_rotation(&C));
+  const Matrix3d expect_closed = S.inverse().topLeftCorner<3, 3>().inverse();
+  const Matrix3d C_tt = C.topLeftCorner<3, 3>();
+  INFO("conditioned\n" << C_tt << "\nclosed form\n" << expect_closed);
+  REQUIRE((C_tt - expect_closed).cwiseAbs().maxCoeff() < 1e-9 * expect_closed.cwiseAbs().maxCoeff());
+  const Eigen::Matrix<double, 6, 6> L = S.llt().matrixL();
+  const int n = 200000;
+  Matrix3d Stt = Matrix3d::Zero(), Str = Matrix3d::Zero(), Srr = Matrix3d::Zero();
+  std::vector<Vector6d> x(n);
+  for (int i = 0; i < n; ++i) {
+    Vector6d u;
+    for (int k = 0; k < 6; ++k) u(k) = n01(rng);
+    x[i] = L * u;
+    Stt += x[i].head<3>() * x[i].head<3>().transpose();
+    Str += x[i].head<3>() * x[i].tail<3>().transpose();
+    Srr += x[i].tail<3>() * x[i].tail<3>().transpose();
+  }
+  const Matrix3d B = Str * Srr.inverse();
+  Matrix3d E = Matrix3d::Zero();
+  for (const Vector6d& xi : x) {
+    const Vector3d e = xi.head<3>() - B * xi.tail<3>();
+    E += e * e.transpose();
+  }
+  E /= n;
+  INFO("sample of t given r\n" << E);
+  REQUIRE((E - C_tt).cwiseAbs().maxCoeff() < 0.02 * C_tt.diagonal().maxCoeff());
+  // The ambiguity is gone: the conditioned sideways variance is far below the marginal.
+  REQUIRE(C(0, 0) < 0.1 * S(0, 0));
+  REQUIRE(C(1, 1) < 0.1 * S(1, 1));
+  // The rotation block keeps its marginal; no cross terms are left.
+  REQUIRE(C.bottomRightCorner<3, 3>() == S.bottomRightCorner<3, 3>());
+  REQUIRE(C.topRightCorner<3, 3>().cwiseAbs().maxCoeff() == 0.0);
+  REQUIRE(C.bottomLeftCorner<3, 3>().cwiseAbs().maxCoeff() == 0.0);
+  // A block-diagonal covariance is already conditioned.
+  Matrix6d D = Matrix6d::Zero();
+  D.topLeftCorner<3, 3>() = S.topLeftCorner<3, 3>();
+  D.bottomRightCorner<3, 3>() = S.bottomRightCorner<3, 3>();
+  Matrix6d D2 = D;
+  REQUIRE(fusion::condition_on_rotation(&D2));
+  REQUIRE((D2 - D).cwiseAbs().maxCoeff() < 1e-18);
+  // A rotation block that is not positive definite: refused, S untouched.
+  Matrix6d bad = S;
+  bad.bottomRightCorner<3, 3>().setZero();
+  const Matrix6d bad0 = bad;
+  REQUIRE_FALSE(fusion::condition_on_rotation(&bad));
+  REQUIRE(bad == bad0);
+}
+
 // ---------------------------------------------------------------------------
 // Delayed relative poses (Ekf::clone_pose(t), Ekf::update_relative(t, ...)).
 

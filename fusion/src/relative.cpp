@@ -3,6 +3,8 @@
 // (cloning, cross-covariance, augmented update) is in ekf.cpp.
 #include "fusion/relative.hpp"
 
+#include <Eigen/Cholesky>
+
 #include "fusion/so3.hpp"
 
 namespace fusion {
@@ -101,6 +103,19 @@ void relative_pose(const Eigen::Vector3d& p_a, const Eigen::Quaterniond& q_a, co
 
 void add_scale_noise(const Eigen::Vector3d& p_z, double sigma, Matrix6d* S_z) {
   S_z->topLeftCorner<3, 3>() += (sigma * sigma) * p_z * p_z.transpose();
+}
+
+bool condition_on_rotation(Matrix6d* S) {
+  const Eigen::LLT<Eigen::Matrix3d> llt(S->bottomRightCorner<3, 3>());
+  if (llt.info() != Eigen::Success) return false;
+  const Eigen::Matrix3d S_tr = S->topRightCorner<3, 3>();
+  Eigen::Matrix3d S_tt = S->topLeftCorner<3, 3>() - S_tr * llt.solve(S_tr.transpose());
+  S_tt = (0.5 * (S_tt + S_tt.transpose())).eval();
+  if (!S_tt.allFinite() || Eigen::LLT<Eigen::Matrix3d>(S_tt).info() != Eigen::Success) return false;
+  S->topLeftCorner<3, 3>() = S_tt;
+  S->topRightCorner<3, 3>().setZero();
+  S->bottomLeftCorner<3, 3>().setZero();
+  return true;
 }
 
 void add_ambiguity_noise(double depth, double sigma, Matrix6d* S_z) {

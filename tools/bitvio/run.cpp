@@ -544,6 +544,9 @@ void add_run_options(CLI::App* c, RunArgs& a) {
   c->add_flag("--no-progress", a.no_progress, "no progress bar");
   c->add_option("--bitvo", a.bitvo, kBitvoOptionHelp)->type_name("KEY=VALUE");
   c->add_flag("--gyro-aided", a.gyro_aided, std::string(kGyroAidedHelp) + "; the filter's gyro bias is subtracted");
+  c->add_flag("--unconditioned-gyro-poses", a.unconditioned_gyro_poses,
+              "with --gyro-aided: fuse BIT-VO's covariance as the points give it, its translation not conditioned "
+              "on the gyro's rotation (default: conditioned)");
   c->add_flag("--no-plots", a.no_plots, "no PNG plots (no gnuplot needed)");
   c->add_flag("--json", a.json, "print the report as JSON");
   add_sim_options(c, a.sim);
@@ -598,6 +601,7 @@ int cmd_run(const RunArgs& a) {
   o.vo_latency_s = a.vo_latency;
   o.vo.noise = a.noise;
   o.vo.gyro_aided = a.gyro_aided;
+  o.condition_gyro_poses = !a.unconditioned_gyro_poses;
   o.vo_covariance_scale = a.vo_covariance_scale;
   o.relative_scale_sigma = a.relative_scale_sigma;
   o.ambiguity_sigma_rad = a.ambiguity_sigma;
@@ -660,6 +664,7 @@ int cmd_run(const RunArgs& a) {
   report.set("vo_latency_s", o.vo_latency_s);
   report.set("bitvo_options", bitvo_options_json(a.bitvo));
   report.set("gyro_aided", a.gyro_aided);
+  if (a.gyro_aided) report.set("condition_gyro_poses", o.condition_gyro_poses);
   report.set("fault_options", fault_options_json(source_faults, o.vo_faults));
   report.set("sequences", std::move(seqs));
   const std::string text = report.dump();  // checks every number is finite

@@ -59,6 +59,20 @@ void relative_pose(const Eigen::Vector3d& p_a, const Eigen::Quaterniond& q_a, co
 // this is the part of it that changes between the two poses.
 void add_scale_noise(const Eigen::Vector3d& p_z, double sigma, Matrix6d* S_z);
 
+// A pose whose rotation another sensor has fixed: gyro-aided tracking gives
+// BIT-VO the gyro's rotation as a prior, while its covariance is the
+// points' alone (bitvo/pose_optimizer.hpp). Its translation is then the
+// points' estimate given that rotation, so its error is the points' error
+// conditioned on the rotation: the translation block becomes the Schur
+// complement S_tt - S_tr S_rr^-1 S_rt (the inverse of the information
+// matrix's translation block), far below the marginal across the
+// rotation-translation ambiguity. The rotation block keeps the points'
+// marginal and the cross terms become zero, so the rotation rows carry only
+// the points' weak evidence and the filter, which integrates the same gyro,
+// does not count the gyro twice. S: [dp; dtheta], symmetric positive
+// definite. Returns false, S untouched, if S_rr or the result is not.
+bool condition_on_rotation(Matrix6d* S);
+
 // A monocular camera whose scene lies at depth d along its optical axis z
 // tells a small rotation dtheta about x or y from the sideways translation
 // d (z x dtheta) only by the perspective across its field of view: both move

@@ -516,8 +516,13 @@ class Vio {
   // A pose arriving at frame `now` (its own frame without latency).
   void fuse(const PendingPose& pd, const SourceFrame& now, VioFrame* out) {
     const bitvo::FrameStats& st = pd.stats;
-    const std::optional<Matrix6d> S = repair_pose_covariance(st.covariance, o_.vo_covariance_scale, &w_);
+    std::optional<Matrix6d> S = repair_pose_covariance(st.covariance, o_.vo_covariance_scale, &w_);
     if (!S) return;
+    // The repair leaves S positive definite, so its conditioning cannot fail.
+    if (st.gyro_prior && o_.condition_gyro_poses && !fusion::condition_on_rotation(&*S)) {
+      ++w_.vo_covariance_rejected;
+      return;
+    }
     const VoPose cur{st.t_ns, st.T_v_c.p, st.T_v_c.q, *S};
     if (st.map_id != map_id_) {
       if (fusing_) ++w_.map_changes;

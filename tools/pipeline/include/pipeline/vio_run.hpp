@@ -120,6 +120,14 @@ struct VioRunOptions {
   // about the camera's x and y, with the sideways translation it trades
   // against. 0: none.
   double ambiguity_sigma_rad = 0.0;     // rad, >= 0
+  // A gyro-aided BIT-VO pose (FrameStats::gyro_prior) has its covariance's
+  // translation conditioned on its rotation before fusion
+  // (fusion::condition_on_rotation): the gyro fixed that rotation, so the
+  // points' rotation-translation ambiguity is not in its error. Measured on
+  // the suite's relative poses against the truth (docs/results.md): NEES of
+  // the translation's direction 1.5 for 2 dof conditioned, 0.07 not. false:
+  // the points' covariance as it is. Unaided poses are never conditioned.
+  bool condition_gyro_poses = true;
   double still_window_s = 0.3;         // s, > 0: IMU at the start tested for stillness
   // A still start then keeps averaging while the IMU stays still: its gyro
   // bias and tilt errors fall as 1 / sqrt(window). It ends at a motion onset
