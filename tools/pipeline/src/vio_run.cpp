@@ -518,7 +518,8 @@ class Vio {
     const bitvo::FrameStats& st = pd.stats;
     std::optional<Matrix6d> S = repair_pose_covariance(st.covariance, o_.vo_covariance_scale, &w_);
     if (!S) return;
-    // The repair leaves S positive definite, so its conditioning cannot fail.
+    // After the repair S is positive definite, so this cannot fail; if it
+    // did, the pose would be rejected (counted), not fused unconditioned.
     if (st.gyro_prior && o_.condition_gyro_poses && !fusion::condition_on_rotation(&*S)) {
       ++w_.vo_covariance_rejected;
       return;

@@ -220,7 +220,7 @@ struct VioWarnings {
   size_t imu_gaps = 0;           // steps longer than EkfOptions::max_imu_gap_s: integrated, counted
   size_t imu_spikes = 0;         // replaced by the previous sample (ImuCheckOptions)
   size_t vo_covariance_repaired = 0;  // asymmetric or not positive definite: symmetrised / eigenvalues clamped
-  size_t vo_covariance_rejected = 0;  // non-finite: the pose is not fused
+  size_t vo_covariance_rejected = 0;  // non-finite (or not conditionable, condition_gyro_poses): the pose is not fused
   size_t vo_outliers = 0;        // gated by the filter's Mahalanobis test
   size_t vo_gate_bypassed = 0;   // applied ungated after a run of outliers
   size_t vo_rejected = 0;        // other filter refusals (UpdateStatus other than Applied / Outlier)
