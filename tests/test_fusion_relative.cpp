@@ -721,6 +721,49 @@ TEST_CASE("relative pose: a pose whose rotation is fixed keeps the translation e
   REQUIRE(bad == bad0);
 }
 
+TEST_CASE("relative pose: its NEES against the truth has the dof of direction and rotation", "[fusion][relative]") {
+  // Independent: relative poses drawn around a true one with errors from a
+  // correlated S_z (and a scale error along the translation, which the
+  // direction must ignore). The mean NEES must be 2 and 3, within about 4
+  // standard errors of the mean (sqrt(2 dof / n)).
+  std::mt19937_64 rng(53);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  const Vector3d p_true(0.08, -0.03, 0.12);
+  const Eigen::Quaterniond q_true = fusion::exp_so3(Vector3d(0.02, -0.05, 0.01));
+  Matrix6d A = Matrix6d::Random();
+  const Matrix6d S = 1e-7 * (A * A.transpose() + 0.1 * Matrix6d::Identity());
+  const Eigen::Matrix<double, 6, 6> L = S.llt().matrixL();
+  const int n = 20000;
+  double dir = 0, rot = 0;
+  for (int i = 0; i < n; ++i) {
+    Vector6d u;
+    for (int k = 0; k < 6; ++k) u(k) = n01(rng);
+    const Vector6d e = L * u;
+    const double lambda = 0.3 * (1 + 0.1 * n01(rng));  // map units per metre, wandering
+    const Vector3d p_z = lambda * p_true + e.head<3>();
+    const Eigen::Quaterniond q_z = q_true * fusion::exp_so3(Vector3d(e.tail<3>()));
+    // S_z in map units: the translation error is e's, drawn in them.
+    const std::optional<fusion::RelativePoseNees> r = fusion::relative_pose_nees(p_z, q_z, S, p_true, q_true);
+    REQUIRE(r.has_value());
+    dir += r->direction;
+    rot += r->rotation;
+  }
+  dir /= n;
+  rot /= n;
+  INFO("mean NEES direction " << dir << ", rotation " << rot);
+  REQUIRE(std::abs(dir - 2.0) < 4 * std::sqrt(4.0 / n) + 0.02);
+  REQUIRE(std::abs(rot - 3.0) < 4 * std::sqrt(6.0 / n));
+  // The exact truth scores zero at any scale.
+  const std::optional<fusion::RelativePoseNees> zero = fusion::relative_pose_nees(0.7 * p_true, q_true, S, p_true, q_true);
+  REQUIRE(zero.has_value());
+  REQUIRE(zero->direction < 1e-20);
+  REQUIRE(zero->rotation < 1e-20);
+  // No motion, a zero translation or a broken covariance: no score.
+  REQUIRE_FALSE(fusion::relative_pose_nees(Vector3d::Zero(), q_true, S, p_true, q_true).has_value());
+  REQUIRE_FALSE(fusion::relative_pose_nees(p_true, q_true, S, Vector3d::Zero(), q_true).has_value());
+  REQUIRE_FALSE(fusion::relative_pose_nees(p_true, q_true, Matrix6d::Zero(), p_true, q_true).has_value());
+}
+
 // ---------------------------------------------------------------------------
 // Delayed relative poses (Ekf::clone_pose(t), Ekf::update_relative(t, ...)).
 

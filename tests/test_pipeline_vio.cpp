@@ -13,10 +13,8 @@
 #include <limits>
 #include <vector>
 
-#include "fusion/relative.hpp"
 #include "pipeline/faults.hpp"
 #include "pipeline/vio_run.hpp"
-#include "pipeline/vo_run.hpp"
 #include "sim/suite.hpp"
 
 namespace {
@@ -182,68 +180,6 @@ TEST_CASE("BIT-VIO on gyro-aided BIT-VO: suite B in the room of texture seed 2 w
   REQUIRE(all_finite(r.bitvio));
 }
 
-namespace {
-
-// Mean NEES of the direction of gyro-aided BIT-VO's relative translations
-// 0.2 s apart against the truth, under the relative-pose covariance the
-// filter is given: VioRunOptions' variance factor and scale noise, the
-// translation conditioned on the rotation or not. The direction (2 dof)
-// needs no scale: the error is the measured translation minus the true one
-// scaled to its length, across the measured direction.
-struct DirectionNees {
-  double conditioned = 0, unconditioned = 0;
-  int pairs = 0;
-};
-
-DirectionNees gyro_aided_direction_nees(const std::string& spec) {
-  sim::Sequence seq = make_sequence(spec);
-  pipeline::SimSource src(seq, spec);
-  pipeline::VoRunOptions vo;
-  vo.gyro_aided = true;
-  std::vector<pipeline::VoFrame> tracked;
-  pipeline::run_vo(src, vo, [&](const pipeline::VoFrame& f) {
-    if (f.stats.status == bitvo::TrackingStatus::Tracking && f.stats.gyro_prior && f.gt_T_w_c) tracked.push_back(f);
-  });
-  const pipeline::VioRunOptions vio;
-  const size_t step = 60;  // 0.2 s at 300 FPS: VioRunOptions::relative_interval_s
-  REQUIRE(vio.relative_interval_s == Approx(0.2));
-  DirectionNees out;
-  for (size_t i = 0; i + step < tracked.size(); i += step) {
-    const pipeline::VoFrame &a = tracked[i], &b = tracked[i + step];
-    if (a.stats.map_id != b.stats.map_id || b.stats.t_ns - a.stats.t_ns > 210'000'000) continue;
-    const eval::Pose &ga = *a.gt_T_w_c, &gb = *b.gt_T_w_c;
-    const Eigen::Vector3d p_true = ga.q_w_b.conjugate() * (gb.p_w_b - ga.p_w_b);
-    for (bool conditioned : {true, false}) {
-      fusion::Matrix6d S_a = vio.vo_covariance_scale * a.stats.covariance, S_b = vio.vo_covariance_scale * b.stats.covariance;
-      if (conditioned) {
-        REQUIRE(fusion::condition_on_rotation(&S_a));
-        REQUIRE(fusion::condition_on_rotation(&S_b));
-      }
-      Eigen::Vector3d p_z;
-      Eigen::Quaterniond q_z;
-      fusion::Matrix6d S_z;
-      fusion::relative_pose(a.stats.T_v_c.p, a.stats.T_v_c.q, S_a, b.stats.T_v_c.p, b.stats.T_v_c.q, S_b, &p_z, &q_z, &S_z);
-      fusion::add_scale_noise(p_z, vio.relative_scale_sigma, &S_z);
-      const Eigen::Vector3d u = p_z.normalized();
-      const Eigen::Vector3d e = p_z - (p_z.norm() / p_true.norm()) * p_true;
-      Eigen::Matrix<double, 2, 3> B;
-      B.row(0) = u.unitOrthogonal().transpose();
-      B.row(1) = u.cross(u.unitOrthogonal()).transpose();
-      const Eigen::Vector2d ep = B * e;
-      const Eigen::Matrix2d Sp = B * S_z.topLeftCorner<3, 3>() * B.transpose();
-      (conditioned ? out.conditioned : out.unconditioned) += ep.dot(Sp.ldlt().solve(ep));
-    }
-    ++out.pairs;
-  }
-  if (out.pairs > 0) {
-    out.conditioned /= out.pairs;
-    out.unconditioned /= out.pairs;
-  }
-  return out;
-}
-
-}  // namespace
-
 TEST_CASE("gyro-aided BIT-VO's relative poses: the translation conditioned on the gyro's rotation is consistent with the truth",
           "[pipeline][vio]") {
   // With the rotation fixed by the gyro, the points' rotation-translation
@@ -251,15 +187,26 @@ TEST_CASE("gyro-aided BIT-VO's relative poses: the translation conditioned on th
   // claims directions some 5x (in sigma) wider than they are, with a coupling
   // to rotation that the errors lack. Conditioned on the rotation
   // (fusion::condition_on_rotation, VioRunOptions::condition_gyro_poses) the
-  // NEES is near its 2 dof: 1.41 over B's 17 relative poses, 0.093
-  // unconditioned.
-  const DirectionNees n = gyro_aided_direction_nees("B");
-  INFO(n.pairs << " relative poses, direction NEES conditioned " << n.conditioned << ", unconditioned " << n.unconditioned);
-  REQUIRE(n.pairs >= 12);
-  REQUIRE(n.conditioned > 0.8);
-  REQUIRE(n.conditioned < 4.5);
-  REQUIRE(n.unconditioned < 0.4);
-  REQUIRE(pipeline::VioRunOptions{}.condition_gyro_poses);
+  // NEES of the relative poses the filter is given is near its 2 dof: 2.39
+  // over B's 14, against 0.070 unconditioned (and 6.59 unaided, where the
+  // gate keeps the worst out). The rotation's stays far below its 3 dof on
+  // purpose: its error is the gyro's, which the filter already holds.
+  pipeline::VioRunOptions o;
+  o.vo.gyro_aided = true;
+  REQUIRE(o.condition_gyro_poses);  // the default
+  const pipeline::VioRunResult c = run("B", 0, o);
+  o.condition_gyro_poses = false;
+  const pipeline::VioRunResult u = run("B", 0, o);
+  const pipeline::RelativeNees &nc = c.relative_nees, &nu = u.relative_nees;
+  INFO("conditioned: " << nc.poses << " poses, direction " << nc.direction << ", rotation " << nc.rotation
+                       << "; unconditioned: " << nu.poses << " poses, direction " << nu.direction);
+  REQUIRE(nc.poses >= 12);
+  REQUIRE(nu.poses >= 12);
+  REQUIRE(nc.direction > 0.8);
+  REQUIRE(nc.direction < 4.5);
+  REQUIRE(nu.direction < 0.4);
+  REQUIRE(nc.rotation < 0.1);
+  REQUIRE(c.warnings.vo_covariance_rejected == 0);
 }
 
 TEST_CASE("BIT-VIO: bad IMU samples are counted exactly, repaired or dropped, and the run stays sound",

@@ -5,6 +5,8 @@
 
 #include <Eigen/Cholesky>
 
+#include <cmath>
+
 #include "fusion/so3.hpp"
 
 namespace fusion {
@@ -116,6 +118,27 @@ bool condition_on_rotation(Matrix6d* S) {
   S->topRightCorner<3, 3>().setZero();
   S->bottomLeftCorner<3, 3>().setZero();
   return true;
+}
+
+std::optional<RelativePoseNees> relative_pose_nees(const Eigen::Vector3d& p_z, const Eigen::Quaterniond& q_z,
+                                                   const Matrix6d& S_z, const Eigen::Vector3d& p_true,
+                                                   const Eigen::Quaterniond& q_true) {
+  const double n_z = p_z.norm(), n_t = p_true.norm();
+  if (!(n_z > 0 && n_t > 0 && std::isfinite(n_z) && std::isfinite(n_t))) return std::nullopt;
+  const Eigen::Vector3d u = p_z / n_z;
+  Eigen::Matrix<double, 2, 3> B;
+  B.row(0) = u.unitOrthogonal().transpose();
+  B.row(1) = u.cross(u.unitOrthogonal()).transpose();
+  const Eigen::Vector2d e = B * (p_z - (n_z / n_t) * p_true);
+  const Eigen::LLT<Eigen::Matrix2d> llt_d(B * S_z.topLeftCorner<3, 3>() * B.transpose());
+  const Eigen::LLT<Eigen::Matrix3d> llt_r(S_z.bottomRightCorner<3, 3>());
+  if (llt_d.info() != Eigen::Success || llt_r.info() != Eigen::Success) return std::nullopt;
+  const Eigen::Vector3d er = log_so3(q_true.conjugate() * q_z);
+  RelativePoseNees n;
+  n.direction = e.dot(llt_d.solve(e));
+  n.rotation = er.dot(llt_r.solve(er));
+  if (!std::isfinite(n.direction) || !std::isfinite(n.rotation)) return std::nullopt;
+  return n;
 }
 
 void add_ambiguity_noise(double depth, double sigma, Matrix6d* S_z) {

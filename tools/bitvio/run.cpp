@@ -288,6 +288,13 @@ Json sequence_json(const std::string& name, const pipeline::VioRunResult& r, con
   vio.set("on_bitvo_frames", std::move(same));
   vio.set("updates", static_cast<unsigned long long>(r.updates));
   vio.set("mean_nis", r.mean_nis);
+  if (r.relative_nees.poses > 0) {
+    Json n = Json::object();
+    n.set("poses", static_cast<unsigned long long>(r.relative_nees.poses));
+    n.set("direction", r.relative_nees.direction);
+    n.set("rotation", r.relative_nees.rotation);
+    vio.set("relative_nees", std::move(n));
+  }
   vio.set("init", pipeline::to_string(r.init));
   vio.set("filter_start_s", r.filter_start_s);
   vio.set("still_window_s", r.still_window_s);

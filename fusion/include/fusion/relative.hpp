@@ -24,6 +24,7 @@
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <optional>
 
 #include "fusion/ekf.hpp"
 
@@ -72,6 +73,24 @@ void add_scale_noise(const Eigen::Vector3d& p_z, double sigma, Matrix6d* S_z);
 // does not count the gyro twice. S: [dp; dtheta], symmetric positive
 // definite. Returns false, S untouched, if S_rr or the result is not.
 bool condition_on_rotation(Matrix6d* S);
+
+// The consistency of a relative pose with the truth (an evaluation: it
+// needs the true relative camera motion, p_true in metres in the first
+// camera's frame and q_true). Each is chi-square with its dof if S_z is
+// right:
+// - direction (2 dof): e = p_z - (|p_z| / |p_true|) p_true, the error of the
+//   measured direction needing no scale, projected on the plane normal to
+//   p_z, under S_z's translation block projected likewise;
+// - rotation (3 dof): Log(q_true^-1 q_z) under S_z's rotation block.
+struct RelativePoseNees {
+  double direction = 0;
+  double rotation = 0;
+};
+// nullopt if p_z or p_true is zero or not finite, or a block is not
+// positive definite.
+std::optional<RelativePoseNees> relative_pose_nees(const Eigen::Vector3d& p_z, const Eigen::Quaterniond& q_z,
+                                                   const Matrix6d& S_z, const Eigen::Vector3d& p_true,
+                                                   const Eigen::Quaterniond& q_true);
 
 // A monocular camera whose scene lies at depth d along its optical axis z
 // tells a small rotation dtheta about x or y from the sideways translation

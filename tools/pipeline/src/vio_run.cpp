@@ -230,6 +230,7 @@ struct VoPose {
   Vector3d p;
   Quaterniond q;
   Matrix6d S;
+  std::optional<eval::Pose> gt_T_w_c;  // the true camera at its frame (evaluation only)
 };
 
 // A VO pose beside the filter's camera pose at the same frame (lambda fit).
@@ -245,6 +246,7 @@ struct PendingPose {
   bitvo::FrameStats stats;
   std::optional<fusion::ImuSample> imu_next;
   std::optional<eval::Pose> T_w_c;
+  std::optional<eval::Pose> gt_T_w_c;  // the true camera at its frame, if the source has it
 };
 
 class Vio {
@@ -286,7 +288,7 @@ class Vio {
     if (vf.stats.pose_valid && !late) {
       std::optional<fusion::ImuSample> next;
       if (sf.imu_next && screen_.plausible(*sf.imu_next)) next = *sf.imu_next;
-      pending_.push_back(PendingPose{vf.stats, next, before});
+      pending_.push_back(PendingPose{vf.stats, next, before, vf.gt_T_w_c});
     }
     // Those that have arrived by this frame, in order (all of them at once
     // without latency: this frame's own pose).
@@ -337,6 +339,14 @@ class Vio {
   size_t align_disagreements() const { return align_disagreements_; }
   size_t alignments_refuted() const { return alignments_refuted_; }
   double mean_nis() const { return updates_ ? nis_sum_ / static_cast<double>(updates_) : 0.0; }
+  RelativeNees relative_nees() const {
+    RelativeNees n = nees_;
+    if (n.poses > 0) {
+      n.direction /= static_cast<double>(n.poses);
+      n.rotation /= static_cast<double>(n.poses);
+    }
+    return n;
+  }
 
  private:
   // The published camera: the filter's, plus the corrections of its updates
@@ -524,7 +534,7 @@ class Vio {
       ++w_.vo_covariance_rejected;
       return;
     }
-    const VoPose cur{st.t_ns, st.T_v_c.p, st.T_v_c.q, *S};
+    const VoPose cur{st.t_ns, st.T_v_c.p, st.T_v_c.q, *S, pd.gt_T_w_c};
     if (st.map_id != map_id_) {
       if (fusing_) ++w_.map_changes;
       map_id_ = st.map_id;
@@ -578,6 +588,7 @@ class Vio {
       fusion::add_scale_noise(p_z, o_.relative_scale_sigma, &S_z);
       fusion::add_ambiguity_noise(st.scene_depth, o_.ambiguity_sigma_rad, &S_z);
       const bool off_scale = scale_off(p_z, pd.T_w_c);
+      score_relative(p_z, q_z, S_z, cur);
       out->update = ekf_.update_relative(cur.t_ns, p_z, q_z, S_z, true);
       ref_ = cur;
       ref_T_w_c_ = pd.T_w_c;
@@ -628,6 +639,22 @@ class Vio {
     scale_.clear();
     align_.clear();
     align_passed_.clear();
+  }
+
+  // The relative pose z from ref_ to cur against the truth, if both frames
+  // have it and the true camera moved by at least 1 cm (a shorter motion's
+  // direction is mostly noise).
+  void score_relative(const Vector3d& p_z, const Quaterniond& q_z, const Matrix6d& S_z, const VoPose& cur) {
+    if (!ref_.gt_T_w_c || !cur.gt_T_w_c) return;
+    const eval::Pose &a = *ref_.gt_T_w_c, &b = *cur.gt_T_w_c;
+    const Vector3d p_true = a.q_w_b.conjugate() * (b.p_w_b - a.p_w_b);
+    if (!(p_true.norm() >= 0.01)) return;
+    const std::optional<fusion::RelativePoseNees> n =
+        fusion::relative_pose_nees(p_z, q_z, S_z, p_true, a.q_w_b.conjugate() * b.q_w_b);
+    if (!n) return;
+    ++nees_.poses;
+    nees_.direction += n->direction;
+    nees_.rotation += n->rotation;
   }
 
   void count(int64_t pose_t_ns, VioFrame* out) {
@@ -843,6 +870,7 @@ class Vio {
   double filter_start_s_ = -1, fusion_start_s_ = -1, lambda_initial_ = 0;
   size_t updates_ = 0;
   double nis_sum_ = 0;
+  RelativeNees nees_;  // sums (relative_nees() takes the means)
   std::optional<fusion::ViAlignStatus> align_status_;
   int64_t last_constrained_ns_ = 0;  // the filter's start or its last fused pose
   size_t realignments_ = 0;
@@ -999,6 +1027,7 @@ VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::functi
   r.p_i_c_sigma_final = vio.p_i_c_sigma();
   r.updates = vio.updates();
   r.mean_nis = vio.mean_nis();
+  r.relative_nees = vio.relative_nees();
   r.align_status = vio.align_status();
   r.realignments = vio.realignments();
   r.align_disagreements = vio.align_disagreements();

@@ -251,6 +251,17 @@ struct VioFrame {
   double filter_us = 0;            // host time of the filter on this frame (IMU steps and update)
 };
 
+// Relative mode against the ground truth (fusion::relative_pose_nees): the
+// mean NEES of the relative poses handed to the filter, fused or gated,
+// whose true camera moved by at least 1 cm. 2 (direction) and 3 (rotation)
+// if the covariance the filter is given (variance factor, scale noise,
+// conditioning) matches their errors. No ground truth: poses 0.
+struct RelativeNees {
+  size_t poses = 0;
+  double direction = 0;  // mean, 2 dof
+  double rotation = 0;   // mean, 3 dof
+};
+
 struct VioRunResult {
   VoRunResult vo;
   eval::Trajectory bitvio, imu_only;   // camera poses T_w_c at every frame from the filter's start
@@ -272,6 +283,7 @@ struct VioRunResult {
   // its errors as the filter sees them (a consistency check that needs no
   // ground truth).
   double mean_nis = 0;
+  RelativeNees relative_nees;
   VioWarnings warnings;
   VoFaultCounts vo_faults;             // injected by VioRunOptions::vo_faults
   // Against the ground truth (camera trajectory): BIT-VIO and IMU-only with
