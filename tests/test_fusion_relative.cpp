@@ -680,13 +680,12 @@ TEST_CASE("relative pose: a pose whose rotation is fixed keeps the translation e
   REQUIRE((C_tt - expect_closed).cwiseAbs().maxCoeff() < 1e-9 * expect_closed.cwiseAbs().maxCoeff());
   const Eigen::Matrix<double, 6, 6> L = S.llt().matrixL();
   const int n = 200000;
-  Matrix3d Stt = Matrix3d::Zero(), Str = Matrix3d::Zero(), Srr = Matrix3d::Zero();
+  Matrix3d Str = Matrix3d::Zero(), Srr = Matrix3d::Zero();
   std::vector<Vector6d> x(n);
   for (int i = 0; i < n; ++i) {
     Vector6d u;
     for (int k = 0; k < 6; ++k) u(k) = n01(rng);
     x[i] = L * u;
-    Stt += x[i].head<3>() * x[i].head<3>().transpose();
     Str += x[i].head<3>() * x[i].tail<3>().transpose();
     Srr += x[i].tail<3>() * x[i].tail<3>().transpose();
   }

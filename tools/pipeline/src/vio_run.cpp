@@ -648,7 +648,8 @@ class Vio {
     if (!ref_.gt_T_w_c || !cur.gt_T_w_c) return;
     const eval::Pose &a = *ref_.gt_T_w_c, &b = *cur.gt_T_w_c;
     const Vector3d p_true = a.q_w_b.conjugate() * (b.p_w_b - a.p_w_b);
-    if (!(p_true.norm() >= 0.01)) return;
+    constexpr double kMinTrueMotionM = 0.01;
+    if (!(p_true.norm() >= kMinTrueMotionM)) return;
     const std::optional<fusion::RelativePoseNees> n =
         fusion::relative_pose_nees(p_z, q_z, S_z, p_true, a.q_w_b.conjugate() * b.q_w_b);
     if (!n) return;
