@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cmath>
 #include <opencv2/features2d.hpp>
+#include <stdexcept>
 #include <vector>
 
 #include "sim/imu.hpp"
@@ -132,6 +133,68 @@ TEST_CASE("IMU noise statistics and determinism", "[sim]") {
   for (size_t k = 0; k < again.size(); ++k) REQUIRE(again[k].gyro == imu[k].gyro);
   o.seed = 43;
   REQUIRE(sim::simulate_imu(tr, 0.0, 1.0, o)[3].gyro != imu[3].gyro);
+}
+
+TEST_CASE("IMU turn-on biases: drawn per seed with the given spread and the noise samples unchanged", "[sim]") {
+  sim::TrajectoryParams p;
+  p.kind = sim::Kind::Straight;
+  const sim::Trajectory tr(p);
+  sim::ImuOptions o;
+  o.seed = 7;
+  o.bias_acc0 = Eigen::Vector3d(0.01, -0.02, 0.03);
+  const auto plain = sim::simulate_imu(tr, 0.0, 1.0, o);
+  o.bias_acc0_sigma = 0.05;
+  o.bias_gyro0_sigma = 0.003;
+  const auto drawn = sim::simulate_imu(tr, 0.0, 1.0, o);
+  REQUIRE(drawn.size() == plain.size());
+  const Eigen::Vector3d da = drawn[0].bias_acc - plain[0].bias_acc, dg = drawn[0].bias_gyro - plain[0].bias_gyro;
+  REQUIRE(da.norm() > 0);
+  REQUIRE(dg.norm() > 0);
+  // Only the turn-on offset differs: white noise and bias walk are the same draws.
+  for (size_t k = 0; k < drawn.size(); ++k) {
+    REQUIRE((drawn[k].acc - plain[k].acc - da).norm() < 1e-12);
+    REQUIRE((drawn[k].gyro - plain[k].gyro - dg).norm() < 1e-12);
+    REQUIRE((drawn[k].bias_acc - plain[k].bias_acc - da).norm() < 1e-12);
+  }
+  Eigen::Vector3d a0, g0;
+  sim::initial_biases(o, &a0, &g0);
+  REQUIRE((a0 - drawn[0].bias_acc).norm() < 1e-15);
+  REQUIRE((g0 - drawn[0].bias_gyro).norm() < 1e-15);
+
+  // Over many seeds: zero mean about bias_*0, per-axis std sigma, axes uncorrelated.
+  const int n = 4000;
+  Eigen::Vector3d ma = Eigen::Vector3d::Zero(), mg = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d Sa = Eigen::Matrix3d::Zero(), Sg = Eigen::Matrix3d::Zero();
+  for (int s = 0; s < n; ++s) {
+    o.seed = static_cast<uint64_t>(1000 + s);
+    sim::initial_biases(o, &a0, &g0);
+    const Eigen::Vector3d ea = a0 - o.bias_acc0;
+    ma += ea;
+    mg += g0;
+    Sa += ea * ea.transpose();
+    Sg += g0 * g0.transpose();
+  }
+  ma /= n;
+  mg /= n;
+  Sa /= n;
+  Sg /= n;
+  const double se = 1.0 / std::sqrt(static_cast<double>(n));  // standard error in units of sigma
+  for (int i = 0; i < 3; ++i) {
+    REQUIRE(std::abs(ma[i]) < 4 * se * 0.05);
+    REQUIRE(std::abs(mg[i]) < 4 * se * 0.003);
+    REQUIRE(std::sqrt(Sa(i, i)) == Approx(0.05).epsilon(0.05));
+    REQUIRE(std::sqrt(Sg(i, i)) == Approx(0.003).epsilon(0.05));
+    for (int j = 0; j < i; ++j) {
+      REQUIRE(std::abs(Sa(i, j)) / (0.05 * 0.05) < 4 * se);
+      REQUIRE(std::abs(Sg(i, j)) / (0.003 * 0.003) < 4 * se);
+    }
+  }
+
+  o.bias_acc0_sigma = -0.1;
+  REQUIRE_THROWS_AS(sim::simulate_imu(tr, 0.0, 1.0, o), std::invalid_argument);
+  o.bias_acc0_sigma = 0;
+  o.bias_gyro0_sigma = std::nan("");
+  REQUIRE_THROWS_AS(sim::simulate_imu(tr, 0.0, 1.0, o), std::invalid_argument);
 }
 
 TEST_CASE("renderer: walls, determinism, texture and speed", "[sim]") {

@@ -72,6 +72,20 @@ expect_error "simulate unknown trajectory" "--trajectory" -- "$BITVIO" simulate 
 expect_error "simulate too long" "exceeds the trajectory's" -- "$BITVIO" simulate --trajectory C --duration 9 --out "$T/sim3"
 expect_error "simulate missing file" "/nonexistent.txt" -- "$BITVIO" simulate --trajectory file:/nonexistent.txt --out "$T/sim3"
 expect_error "simulate blur too long" "blur_exposure_s" -- "$BITVIO" simulate --blur-exposure 0.1 --out "$T/sim3"
+expect_error "simulate negative turn-on bias" "--turn-on-acc-bias" -- "$BITVIO" simulate --turn-on-acc-bias -0.1 --out "$T/sim3"
+expect_error "simulate non-finite turn-on bias" "--turn-on-gyro-bias" -- "$BITVIO" simulate --turn-on-gyro-bias nan --out "$T/sim3"
+# Turn-on biases: the ground truth carries the drawn biases (EuRoC columns
+# 12-14 gyro, 15-17 accelerometer), constant but for the walk; none without.
+run "$BITVIO" simulate --trajectory curve --duration 0.1 --turn-on-acc-bias 0.05 --turn-on-gyro-bias 0.003 --out "$T/simb"
+expect_eq "simulate turn-on exit code" "$RC" 0
+GTB="$T/simb/mav0/state_groundtruth_estimate0/data.csv"
+CHECKS=$((CHECKS + 1))
+awk -F, 'NR == 2 { a = $15 * $15 + $16 * $16 + $17 * $17; g = $12 * $12 + $13 * $13 + $14 * $14;
+                   exit !(a > 1e-8 && a < 0.25 * 9 && g > 1e-12 && g < 1e-4 * 9) }' "$GTB" ||
+  fail "turn-on biases: first ground-truth row $(sed -n 2p "$GTB")"
+CHECKS=$((CHECKS + 1))
+awk -F, 'NR == 2 { exit !($15 == 0 && $16 == 0 && $17 == 0 && $12 == 0) }' "$GT" ||
+  fail "no turn-on biases: first ground-truth row $(sed -n 2p "$GT")"
 expect_error "simulate time scale on analytic" "--time-scale" -- "$BITVIO" simulate --time-scale 2 --out "$T/sim3"
 expect_error "simulate bad texture image" "nope.png" -- "$BITVIO" simulate --texture-image "$T/nope.png" --out "$T/sim3"
 # The suite: C is 0.5 s still, then 2.0 m straight at 0.5 m/s (ramp 0.6 s), 4.8 s; default duration is the whole path.

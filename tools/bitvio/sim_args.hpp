@@ -23,6 +23,7 @@ struct SimArgs {
   double fps = 300.0, imu_rate = 400.0, time_scale = 1.0;
   uint64_t seed = 1, texture_seed = 1, gain_seed = 1;
   bool no_imu_noise = false;
+  double turn_on_acc_bias = 0, turn_on_gyro_bias = 0;  // m/s^2, rad/s per axis
   std::vector<std::string> texture_images;
   double texture_share = 0.5;
   double blur_exposure = 0;
@@ -41,6 +42,10 @@ inline void add_sim_options(CLI::App* c, SimArgs& a) {
   c->add_option("--imu-rate", a.imu_rate, "IMU rate [Hz] (default 400)");
   c->add_option("--seed", a.seed, "IMU noise seed (default 1)");
   c->add_flag("--no-imu-noise", a.no_imu_noise, "exact IMU (no white noise, no bias walk)");
+  c->add_option("--turn-on-acc-bias", a.turn_on_acc_bias,
+                "std of the accelerometer's initial bias per axis [m/s^2], drawn from the IMU seed (default 0)");
+  c->add_option("--turn-on-gyro-bias", a.turn_on_gyro_bias,
+                "std of the gyroscope's initial bias per axis [rad/s], drawn from the IMU seed (default 0)");
   c->add_option("--texture-seed", a.texture_seed, "seed of the room's procedural textures (default 1)");
   c->add_option("--texture-image", a.texture_images, "image file shown on wall posters (repeatable)")->type_name("FILE");
   c->add_option("--texture-share", a.texture_share, "share of posters showing an image (default 0.5)");
@@ -61,6 +66,10 @@ inline sim::Sequence make_sequence(const SimArgs& a) {
   o.imu.rate_hz = a.imu_rate;
   o.imu.seed = a.seed;
   o.imu.noise = !a.no_imu_noise;
+  if (o.imu.noise) {  // --no-imu-noise: the exact IMU, no bias at all
+    o.imu.bias_acc0_sigma = a.turn_on_acc_bias;
+    o.imu.bias_gyro0_sigma = a.turn_on_gyro_bias;
+  }
   o.textures.seed = a.texture_seed;
   o.textures.image_share = a.texture_share;
   for (const std::string& f : a.texture_images) o.textures.images.push_back(dataset::load_grey(f));
@@ -72,6 +81,10 @@ inline sim::Sequence make_sequence(const SimArgs& a) {
   o.gain_step_interval_s = a.gain_step_interval;
   o.gain_seed = a.gain_seed;
   if (!(a.duration >= 0) || !std::isfinite(a.duration)) throw std::invalid_argument("--duration must be >= 0");
+  if (!(a.turn_on_acc_bias >= 0) || !std::isfinite(a.turn_on_acc_bias))
+    throw std::invalid_argument("--turn-on-acc-bias must be finite and >= 0 (m/s^2)");
+  if (!(a.turn_on_gyro_bias >= 0) || !std::isfinite(a.turn_on_gyro_bias))
+    throw std::invalid_argument("--turn-on-gyro-bias must be finite and >= 0 (rad/s)");
   sim::SplineOptions spline;
   spline.time_scale = a.time_scale;
   spline.validate();

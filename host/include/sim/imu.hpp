@@ -14,6 +14,13 @@
 // (../shared/data/euroc/V1_01_easy_head/mav0/imu0/sensor.yaml):
 // 1.6968e-04 rad/s/sqrt(Hz) noise density, 1.9393e-05 rad/s^2/sqrt(Hz) random walk.
 //
+// Turn-on biases: the biases at the first sample are bias_*0 plus, per axis,
+// N(0, bias_*0_sigma^2), as a real IMU's differ at each power-up (EuRoC's
+// ADIS16448 starts V1_01 near 0.08 rad/s and 0.1 m/s^2 on some axes). They are
+// drawn from a second std::mt19937_64 seeded with `seed` ^ kTurnOnSeedSalt
+// (accel xyz, then gyro xyz), so the noise samples are the same with or
+// without them.
+//
 // Deterministic: one std::mt19937_64 seeded with `seed`, drawn in a fixed order
 // (per sample: gyro noise xyz, accel noise xyz, gyro bias step xyz, accel bias step xyz).
 #pragma once
@@ -40,6 +47,8 @@ struct ImuOptions {
   ImuNoise params;
   Eigen::Vector3d bias_acc0 = Eigen::Vector3d::Zero();   // m/s^2, initial accelerometer bias
   Eigen::Vector3d bias_gyro0 = Eigen::Vector3d::Zero();  // rad/s, initial gyroscope bias
+  double bias_acc0_sigma = 0.0;   // m/s^2 per axis, >= 0: turn-on accelerometer bias drawn about bias_acc0
+  double bias_gyro0_sigma = 0.0;  // rad/s per axis, >= 0: turn-on gyroscope bias drawn about bias_gyro0
   Eigen::Vector3d gravity = Eigen::Vector3d(0.0, 0.0, -9.81);  // m/s^2, world frame
 };
 
@@ -52,8 +61,14 @@ struct ImuSample {
   Eigen::Vector3d bias_gyro = Eigen::Vector3d::Zero();
 };
 
+inline constexpr uint64_t kTurnOnSeedSalt = 0x9e3779b97f4a7c15ULL;
+
+// The initial biases of a record under `opt` (turn-on draws included).
+void initial_biases(const ImuOptions& opt, Eigen::Vector3d* bias_acc, Eigen::Vector3d* bias_gyro);
+
 // Samples at t0 + k / rate_hz for k = 0, 1, ... while <= t1 (+1e-9 s).
-// Throws std::invalid_argument on rate <= 0 or t1 < t0.
+// Throws std::invalid_argument on rate <= 0, t1 < t0 or a negative or
+// non-finite turn-on sigma.
 std::vector<ImuSample> simulate_imu(const Path& traj, double t0, double t1, const ImuOptions& opt = {});
 
 // The noise-free measurement at a state (no bias, no noise).

@@ -11,6 +11,19 @@ void ideal_imu(const State& s, const Eigen::Vector3d& gravity, Eigen::Vector3d* 
   *gyro = s.omega_b;
 }
 
+void initial_biases(const ImuOptions& opt, Eigen::Vector3d* bias_acc, Eigen::Vector3d* bias_gyro) {
+  auto valid = [](double v) { return v >= 0 && std::isfinite(v); };
+  if (!valid(opt.bias_acc0_sigma)) throw std::invalid_argument("sim::ImuOptions: bias_acc0_sigma must be finite and >= 0 (m/s^2)");
+  if (!valid(opt.bias_gyro0_sigma)) throw std::invalid_argument("sim::ImuOptions: bias_gyro0_sigma must be finite and >= 0 (rad/s)");
+  *bias_acc = opt.bias_acc0;
+  *bias_gyro = opt.bias_gyro0;
+  if (opt.bias_acc0_sigma == 0 && opt.bias_gyro0_sigma == 0) return;
+  std::mt19937_64 rng(opt.seed ^ kTurnOnSeedSalt);
+  std::normal_distribution<double> N01(0.0, 1.0);
+  for (int i = 0; i < 3; ++i) (*bias_acc)[i] += opt.bias_acc0_sigma * N01(rng);
+  for (int i = 0; i < 3; ++i) (*bias_gyro)[i] += opt.bias_gyro0_sigma * N01(rng);
+}
+
 std::vector<ImuSample> simulate_imu(const Path& traj, double t0, double t1, const ImuOptions& opt) {
   if (!(opt.rate_hz > 0)) throw std::invalid_argument("sim::simulate_imu: rate_hz must be positive");
   if (!(t1 >= t0)) throw std::invalid_argument("sim::simulate_imu: t1 < t0");
@@ -23,7 +36,8 @@ std::vector<ImuSample> simulate_imu(const Path& traj, double t0, double t1, cons
   const double sa = opt.params.acc_noise_density / std::sqrt(dt);
   const double rg = opt.params.gyro_random_walk * std::sqrt(dt);
   const double ra = opt.params.acc_random_walk * std::sqrt(dt);
-  Eigen::Vector3d bg = opt.bias_gyro0, ba = opt.bias_acc0;
+  Eigen::Vector3d ba, bg;
+  initial_biases(opt, &ba, &bg);
   std::vector<ImuSample> out;
   out.reserve(n);
   for (size_t k = 0; k < n; ++k) {
