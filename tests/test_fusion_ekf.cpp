@@ -348,11 +348,12 @@ TEST_CASE("attitude from gravity recovers roll and pitch while still", "[fusion]
   std::normal_distribution<double> n01;
   const Vector3d g(0, 0, -9.81);
   const Quaterniond q_true = fusion::exp_so3(Vector3d(0.3, -0.4, 1.2));
+  const Vector3d b_a_true(0.04, -0.03, 0.05);  // m/s^2, body frame
   std::vector<fusion::ImuSample> still;
   for (int k = 0; k < 400; ++k) {
     fusion::ImuSample s;
     s.t_ns = k * 2500000LL;
-    s.acc = q_true.conjugate() * (-g) + 0.02 * Vector3d(n01(rng), n01(rng), n01(rng));
+    s.acc = q_true.conjugate() * (-g) + b_a_true + 0.02 * Vector3d(n01(rng), n01(rng), n01(rng));
     s.gyro = Vector3d(0.002, -0.001, 0.003) + 1e-3 * Vector3d(n01(rng), n01(rng), n01(rng));
     still.push_back(s);
   }
@@ -361,8 +362,17 @@ TEST_CASE("attitude from gravity recovers roll and pitch while still", "[fusion]
   // Roll/pitch: the body's up direction agrees; yaw is free.
   const Vector3d up_true = q_true.conjugate() * Vector3d::UnitZ();
   const Vector3d up_est = a.q_w_i.conjugate() * Vector3d::UnitZ();
-  REQUIRE(std::acos(std::min(1.0, up_true.dot(up_est))) < 3e-3);
+  // The bias across gravity tilts the estimate by about |b_a across| / |g| (5 mrad here).
+  const Vector3d u_true = q_true.conjugate() * (-g).normalized();  // body frame, along the true specific force
+  const double across = (b_a_true - b_a_true.dot(u_true) * u_true).norm();
+  REQUIRE(std::acos(std::min(1.0, up_true.dot(up_est))) < across / 9.81 + 3e-3);
+  REQUIRE(std::acos(std::min(1.0, up_true.dot(up_est))) > across / 9.81 - 3e-3);
   REQUIRE((a.b_g - Vector3d(0.002, -0.001, 0.003)).norm() < 3e-4);
+  // The bias along gravity is recovered (noise 0.02 / sqrt(400) = 1e-3 per axis);
+  // across it none is claimed.
+  const Vector3d u_est = a.q_w_i.conjugate() * (-g).normalized();
+  REQUIRE(a.b_a.dot(u_est) == Approx(b_a_true.dot(u_true)).margin(4e-3));
+  REQUIRE((a.b_a - a.b_a.dot(u_est) * u_est).norm() < 1e-12);
 
   std::vector<fusion::ImuSample> moving = still;
   for (size_t k = 0; k < moving.size(); ++k) moving[k].acc += Vector3d(2.0 * std::sin(0.05 * k), 0, 1.0);

@@ -370,6 +370,65 @@ TEST_CASE("BIT-VIO: a still start averages the IMU until the motion begins", "[p
   CHECK_THROWS_WITH(bad.validate(), Catch::Contains("extrinsic_translation_sigma"));
 }
 
+TEST_CASE("BIT-VIO: a still start takes the accelerometer bias along gravity from the mean reading",
+          "[pipeline][vio]") {
+  // The same 1.5 s of C (same images, same IMU noise samples) with and
+  // without a 0.2 m/s^2 accelerometer bias along gravity. The still start
+  // reads it off |a_m| - |g|, so the IMU-only twins agree; left in, it would
+  // drift 0.5 * 0.2 * 1.2^2 = 14 cm vertically by the end.
+  const std::string spec = "C";
+  auto run_with = [&](const Eigen::Vector3d& b_a) {
+    sim::SequenceOptions so;
+    so.duration_s = 1.5;
+    so.imu.bias_acc0 = b_a;
+    sim::Sequence seq(sim::path_from_spec(spec), so);
+    pipeline::SimSource src(seq, spec);
+    return pipeline::run_vio(src, {});
+  };
+  const Eigen::Vector3d up_b = sim::path_from_spec(spec)->at(0).q_w_b.conjugate() * Eigen::Vector3d::UnitZ();
+  const pipeline::VioRunResult plain = run_with(Eigen::Vector3d::Zero()), biased = run_with(0.2 * up_b);
+  REQUIRE(plain.init == pipeline::VioInit::Still);
+  REQUIRE(biased.init == pipeline::VioInit::Still);
+  REQUIRE(biased.imu_only.size() == plain.imu_only.size());
+  REQUIRE(plain.imu_only.size() > 300);
+  double worst = 0;
+  for (size_t k = 0; k < plain.imu_only.size(); ++k)
+    worst = std::max(worst, (biased.imu_only[k].p_w_b - plain.imu_only[k].p_w_b).norm());
+  INFO("largest IMU-only difference " << worst << " m");
+  REQUIRE(worst < 1e-3);
+  // Its prior along gravity is still_acc_bias_sigma, validated like the rest.
+  pipeline::VioRunOptions bad;
+  bad.still_acc_bias_sigma = -1;
+  REQUIRE_THROWS_WITH(bad.validate(), Catch::Contains("still_acc_bias_sigma"));
+}
+
+TEST_CASE("BIT-VIO with turn-on IMU biases drawn from the filter's prior: suite D within 1 % and below IMU-only",
+          "[pipeline][vio]") {
+  // Accelerometer 0.05 m/s^2 and gyro 0.003 rad/s per axis (the filter's
+  // acc_bias_sigma and gyro_bias_sigma), drawn from IMU seed 1. Measured
+  // (docs/results.md, "Turn-on IMU biases"): 0.43 % of the path, IMU-only
+  // 1.9 cm; 1.03 % and 4.5 cm before the still start read the bias along
+  // gravity.
+  sim::SequenceOptions so;
+  so.duration_s = sim::path_from_spec("D")->duration();
+  so.imu.bias_acc0_sigma = 0.05;
+  so.imu.bias_gyro0_sigma = 0.003;
+  sim::Sequence seq(sim::path_from_spec("D"), so);
+  Eigen::Vector3d b_a, b_g;
+  sim::initial_biases(so.imu, &b_a, &b_g);
+  REQUIRE(b_a.norm() > 0.02);  // a bias the filter has to deal with
+  pipeline::SimSource src(seq, "D");
+  const pipeline::VioRunResult r = pipeline::run_vio(src, {});
+  REQUIRE(r.init == pipeline::VioInit::Still);
+  REQUIRE(r.bitvio_se3.has_value());
+  REQUIRE(r.imu_only_se3.has_value());
+  const double vio = r.bitvio_se3->ate_trans_m.rmse, imu = r.imu_only_se3->ate_trans_m.rmse;
+  INFO("BIT-VIO " << vio << " m, IMU-only " << imu << " m over " << r.vo.path_length_m << " m");
+  REQUIRE(vio <= 0.01 * r.vo.path_length_m);
+  REQUIRE(vio < imu);
+  REQUIRE(imu < 0.03);
+}
+
 TEST_CASE("BIT-VIO: align_windows 2 waits for two disjoint alignment windows that agree", "[pipeline][vio]") {
   // `curve` starts at full speed with little acceleration (0.17 m/s^2), and
   // BIT-VO's slow errors bend a whole alignment window: on its first 5 s one

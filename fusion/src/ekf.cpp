@@ -769,6 +769,7 @@ GravityAlignment attitude_from_gravity(const std::vector<ImuSample>& samples, co
   }
   // At rest acc = -R_w_i^T g_w: R_w_i takes acc / |acc| to -g_w / |g_w|.
   out.q_w_i = Quaterniond::FromTwoVectors(acc / out.acc_norm, -gravity_w / g).normalized();
+  out.b_a = (out.acc_norm - g) / out.acc_norm * acc;
   out.status = (std::abs(out.acc_norm - g) > acc_tolerance || spread > gyro_tolerance) ? AlignStatus::NotStill
                                                                                         : AlignStatus::Ok;
   return out;

@@ -357,12 +357,15 @@ class Ekf {
 // -R_w_i^T g_w, so roll and pitch are the minimal rotation taking a_m / |a_m|
 // to -g_w / |g_w|; yaw is unobservable and left at that minimal rotation's
 // (premultiply by a rotation about world z to set it). The gyroscope bias is
-// the mean gyro.
+// the mean gyro. Of the accelerometer bias only the component along the
+// reading is observable: the known |g_w| makes it |a_m| - |g_w|; across it
+// the bias and the tilt are one unknown (b_a holds none of it).
 enum class AlignStatus { Ok, NoSamples, NonFinite, NotStill };
 struct GravityAlignment {
   AlignStatus status = AlignStatus::NoSamples;
   Eigen::Quaterniond q_w_i = Eigen::Quaterniond::Identity();
   Eigen::Vector3d b_g = Eigen::Vector3d::Zero();  // rad/s
+  Eigen::Vector3d b_a = Eigen::Vector3d::Zero();  // m/s^2, IMU frame: (|a_m| - |g_w|) a_m / |a_m|
   double acc_norm = 0;                            // m/s^2, |mean acc|
 };
 // NotStill: | |mean acc| - |g_w| | > acc_tolerance [m/s^2] or the gyro

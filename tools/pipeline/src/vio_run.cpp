@@ -109,6 +109,7 @@ void VioRunOptions::validate() const {
   pos(still_gyro_bias_sigma, "still_gyro_bias_sigma");
   pos(gyro_bias_sigma, "gyro_bias_sigma");
   pos(acc_bias_sigma, "acc_bias_sigma");
+  pos(still_acc_bias_sigma, "still_acc_bias_sigma");
   pos(extrinsic_rotation_sigma, "extrinsic_rotation_sigma");
   pos(extrinsic_translation_sigma, "extrinsic_translation_sigma");
   nonneg(vo_latency_s, "vo_latency_s");
@@ -445,6 +446,7 @@ class Vio {
     x.t_ns = still_.back().t_ns;
     x.q_w_i = g.q_w_i;
     x.b_g = g.b_g;
+    x.b_a = g.b_a;
     x.q_i_c = q_i_c_;
     x.p_i_c = p_i_c_;
     still_window_s_ = seconds(still_.back().t_ns - still_.front().t_ns);
@@ -454,10 +456,12 @@ class Vio {
   static double sq(double v) { return v * v; }
 
   // The prior of a still start. While still, the accelerometer reads
-  // f + b_a with f = R_w_i^T (-g_w), so a tilt error and the accelerometer
-  // bias are one unknown: with the attitude taken from the mean reading and
-  // b_a = 0, the true errors satisfy [f]x dtheta + db_a = 0, i.e.
-  // dtheta = [u]x db_a / |f| (u = f / |f|) across gravity. Left independent,
+  // f + b_a with f = R_w_i^T (-g_w). Along u = f / |f| the known |g_w|
+  // gives b_a (GravityAlignment::b_a), to the noise of the window's mean
+  // (floored at still_acc_bias_sigma). Across u a tilt error and the bias
+  // are one unknown: with the attitude taken from the mean reading and no
+  // bias across u, the true errors satisfy [f]x dtheta + db_a = 0, i.e.
+  // dtheta = [u]x db_a / |f|. Left independent,
   // they would claim a world-acceleration error of |g| sigma_tilt from the
   // start (and wreck the first VO updates); coupled, the error appears only
   // as the body turns, as it does in reality. Added: the tilt left by the
@@ -468,9 +472,12 @@ class Vio {
     const Vector3d f = g.q_w_i.conjugate() * (-o_.ekf.gravity_w);
     const Vector3d u = f.normalized();
     const Eigen::Matrix3d A = fusion::skew(u) / f.norm();
-    const Eigen::Matrix3d P_bb = sq(o_.acc_bias_sigma) * Eigen::Matrix3d::Identity();
     const double T = std::max(window_s, 1e-3);
-    const double tilt_noise = o_.ekf.imu.acc_noise_density / std::sqrt(T) / f.norm();
+    const double acc_mean_noise = o_.ekf.imu.acc_noise_density / std::sqrt(T);
+    const Eigen::Matrix3d uu = u * u.transpose();
+    const Eigen::Matrix3d P_bb = sq(o_.acc_bias_sigma) * (Eigen::Matrix3d::Identity() - uu) +
+                                 sq(std::max(acc_mean_noise, o_.still_acc_bias_sigma)) * uu;
+    const double tilt_noise = acc_mean_noise / f.norm();
     P.block<3, 3>(ErrorIndex::p, ErrorIndex::p) = 1e-6 * Eigen::Matrix3d::Identity();
     P.block<3, 3>(ErrorIndex::v, ErrorIndex::v) = sq(o_.still_velocity_sigma) * Eigen::Matrix3d::Identity();
     P.block<3, 3>(ErrorIndex::theta, ErrorIndex::theta) = A * P_bb * A.transpose() +

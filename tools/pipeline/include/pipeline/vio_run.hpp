@@ -178,7 +178,12 @@ struct VioRunOptions {
   double still_yaw_sigma = 0.01;       // rad, about gravity (the gauge: unobservable)
   double still_gyro_bias_sigma = 3e-4; // rad/s, floor of the gyro bias from the mean rate (its noise over the window)
   double gyro_bias_sigma = 0.003;      // rad/s, moving start
-  double acc_bias_sigma = 0.05;        // m/s^2, both starts (not separable from tilt while still)
+  double acc_bias_sigma = 0.05;        // m/s^2, both starts (across gravity a still start cannot separate it from the tilt)
+  // m/s^2, floor of the bias along gravity from a still start's mean
+  // reading against |gravity_w|: gravity's magnitude is 9.78 at the equator
+  // and 9.83 at the poles, so against the default 9.81 an unknown site leaves
+  // up to 0.03 m/s^2 (set ekf.gravity_w to the site's and this lower).
+  double still_acc_bias_sigma = 0.03;
   double extrinsic_rotation_sigma = 0.002;  // rad, q_i_c (calibrated)
   // m, p_i_c's prior when ekf.estimate_p_i_c (else it is held at the source's calibration)
   double extrinsic_translation_sigma = 0.02;
