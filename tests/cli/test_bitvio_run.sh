@@ -56,8 +56,9 @@ CHECKS=$((CHECKS + 1))
 # Fusion from 2.4 s, a relative pose every 0.2 s: 6 tried, 3 applied.
 [ "$(jget "$R" sequences.0.bitvio.updates)" -ge 3 ] || fail "too few fused poses: $(jget "$R" sequences.0.bitvio.updates)"
 
-# JSON on stdout, no plots, absolute mode, gyro-aided BIT-VO.
-run "$BITVIO" run C --duration 3.6 --mode absolute --no-progress --json --gyro-aided
+# JSON on stdout, no plots, absolute mode, gyro-aided BIT-VO, turn-on IMU biases.
+run "$BITVIO" run C --duration 3.6 --mode absolute --no-progress --json --gyro-aided --turn-on-acc-bias 0.05 \
+  --turn-on-gyro-bias 0.003
 expect_eq "json exit code" "$RC" 0
 echo "$OUT" >"$T/j.json"
 expect_eq "json mode" "$(jget "$T/j.json" mode)" absolute
@@ -67,6 +68,14 @@ expect_eq "gyro_aided off by default" "$(jget "$R" gyro_aided)" false
 expect_eq "gyro frames = tracked - 1" "$(jget "$T/j.json" sequences.0.bitvo.gyro_frames)" \
   "$(($(jget "$T/j.json" sequences.0.bitvo.tracked) - 1))"
 expect_eq "no gyro frames by default" "$(jget "$R" sequences.0.bitvo.gyro_frames)" 0
+# The report names the simulator's settings and the true initial biases.
+expect_eq "turn-on bias in the report" "$(jget "$T/j.json" simulator.turn_on_acc_bias)" 0.05
+expect_eq "no turn-on bias by default" "$(jget "$R" simulator.turn_on_acc_bias)" 0
+expect_eq "texture seed in the report" "$(jget "$R" simulator.texture_seed)" 1
+expect_eq "no initial bias by default" "$(jget "$R" sequences.0.imu_true_initial_bias.acc.0)" 0
+CHECKS=$((CHECKS + 1))
+awk -v a="$(jget "$T/j.json" sequences.0.imu_true_initial_bias.acc.0)" 'BEGIN { exit !(a != 0 && a > -0.25 && a < 0.25) }' ||
+  fail "drawn initial accelerometer bias: $(jget "$T/j.json" sequences.0.imu_true_initial_bias.acc.0)"
 
 # A sequence without an IMU is refused by name; EuRoC V1_01's excerpt has one.
 EUROC="$SRC/../shared/data/euroc/V1_01_easy_head"

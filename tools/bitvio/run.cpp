@@ -135,6 +135,23 @@ Json vec3_json(const Eigen::Vector3d& v) {
   return a;
 }
 
+// The simulator settings of the run's simulated sequences (so a report says
+// which room, IMU noise and turn-on biases it was measured with).
+Json simulator_json(const SimArgs& a) {
+  Json j = Json::object();
+  j.set("fps", a.fps);
+  j.set("imu_rate_hz", a.imu_rate);
+  j.set("imu_seed", static_cast<Count>(a.seed));
+  j.set("imu_noise", !a.no_imu_noise);
+  j.set("turn_on_acc_bias", a.no_imu_noise ? 0.0 : a.turn_on_acc_bias);    // m/s^2 per axis (1 sigma)
+  j.set("turn_on_gyro_bias", a.no_imu_noise ? 0.0 : a.turn_on_gyro_bias);  // rad/s per axis (1 sigma)
+  j.set("texture_seed", static_cast<Count>(a.texture_seed));
+  j.set("blur_exposure_s", a.blur_exposure);
+  j.set("gain_amplitude", a.gain_amplitude);
+  j.set("gain_steps", a.gain_steps);
+  return j;
+}
+
 // What was injected into one sequence and how the pipeline reacted (docs/reliability.md).
 Json faults_json(const pipeline::SourceFaultCounts& c, const pipeline::VioRunResult& r) {
   Json in = Json::object();
@@ -659,7 +676,14 @@ int cmd_run(const RunArgs& a) {
     if (!a.no_progress) progress.finish();
     if (!a.out.empty()) write_outputs(fs::path(a.out) / name, name, r, !a.no_plots);
     const pipeline::SourceFaultCounts counts = src->counts();
-    seqs.push(sequence_json(name, r, counts));
+    Json sj = sequence_json(name, r, counts);
+    if (seq && !seq->imu().empty()) {  // simulated: what the filter had to find
+      Json b = Json::object();
+      b.set("acc", vec3_json(seq->imu().front().bias_acc));    // m/s^2, IMU frame
+      b.set("gyro", vec3_json(seq->imu().front().bias_gyro));  // rad/s
+      sj.set("imu_true_initial_bias", std::move(b));
+    }
+    seqs.push(std::move(sj));
     if (faulty) fault_lines.push_back(faults_line(name, counts, r, o.vo_faults));
     keep_statistics(&r);
     done.emplace_back(name, std::move(r));
@@ -673,6 +697,7 @@ int cmd_run(const RunArgs& a) {
   report.set("gyro_aided", a.gyro_aided);
   if (a.gyro_aided) report.set("condition_gyro_poses", o.condition_gyro_poses);
   report.set("fault_options", fault_options_json(source_faults, o.vo_faults));
+  report.set("simulator", simulator_json(a.sim));
   report.set("sequences", std::move(seqs));
   const std::string text = report.dump();  // checks every number is finite
   if (!a.out.empty()) write_text((fs::path(a.out) / "report.json").string(), text + "\n");
