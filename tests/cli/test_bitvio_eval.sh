@@ -73,6 +73,7 @@ expect_error "simulate too long" "exceeds the trajectory's" -- "$BITVIO" simulat
 expect_error "simulate missing file" "/nonexistent.txt" -- "$BITVIO" simulate --trajectory file:/nonexistent.txt --out "$T/sim3"
 expect_error "simulate blur too long" "blur_exposure_s" -- "$BITVIO" simulate --blur-exposure 0.1 --out "$T/sim3"
 expect_error "simulate negative turn-on bias" "--turn-on-acc-bias" -- "$BITVIO" simulate --turn-on-acc-bias -0.1 --out "$T/sim3"
+expect_error "simulate turn-on bias on a real IMU" "not to --real-imu" -- "$BITVIO" simulate --real-imu "$T/nope" --turn-on-gyro-bias 0.003 --out "$T/sim3"
 expect_error "simulate non-finite turn-on bias" "--turn-on-gyro-bias" -- "$BITVIO" simulate --turn-on-gyro-bias nan --out "$T/sim3"
 # Turn-on biases: the ground truth carries the drawn biases (EuRoC columns
 # 12-14 gyro, 15-17 accelerometer), constant but for the walk; none without.

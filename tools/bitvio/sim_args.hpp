@@ -89,6 +89,8 @@ inline sim::Sequence make_sequence(const SimArgs& a) {
   spline.time_scale = a.time_scale;
   spline.validate();
   if (!a.real_imu.empty()) {
+    if (a.turn_on_acc_bias > 0 || a.turn_on_gyro_bias > 0)  // the measured IMU has its own biases
+      throw std::invalid_argument("--turn-on-acc-bias and --turn-on-gyro-bias apply to the synthetic IMU, not to --real-imu");
     o.duration_s = a.duration;  // 0: the whole ground truth
     return sim::real_imu_sequence(a.real_imu, o, spline);
   }

@@ -16,7 +16,7 @@
 //
 // Turn-on biases: the biases at the first sample are bias_*0 plus, per axis,
 // N(0, bias_*0_sigma^2), as a real IMU's differ at each power-up (EuRoC's
-// ADIS16448 starts V1_01 near 0.08 rad/s and 0.1 m/s^2 on some axes). They are
+// ADIS16448 starts V1_01 at 0.077 rad/s and 0.066 m/s^2 on its largest axes). They are
 // drawn from a second std::mt19937_64 seeded with `seed` ^ kTurnOnSeedSalt
 // (accel xyz, then gyro xyz), so the noise samples are the same with or
 // without them.
