@@ -138,13 +138,14 @@ Json vec3_json(const Eigen::Vector3d& v) {
 // The simulator settings of the run's simulated sequences (so a report says
 // which room, IMU noise and turn-on biases it was measured with).
 Json simulator_json(const SimArgs& a) {
+  const sim::ImuOptions imu = imu_options(a);
   Json j = Json::object();
   j.set("fps", a.fps);
-  j.set("imu_rate_hz", a.imu_rate);
-  j.set("imu_seed", static_cast<Count>(a.seed));
-  j.set("imu_noise", !a.no_imu_noise);
-  j.set("turn_on_acc_bias", a.no_imu_noise ? 0.0 : a.turn_on_acc_bias);    // m/s^2 per axis (1 sigma)
-  j.set("turn_on_gyro_bias", a.no_imu_noise ? 0.0 : a.turn_on_gyro_bias);  // rad/s per axis (1 sigma)
+  j.set("imu_rate_hz", imu.rate_hz);
+  j.set("imu_seed", static_cast<Count>(imu.seed));
+  j.set("imu_noise", imu.noise);
+  j.set("turn_on_acc_bias", imu.bias_acc0_sigma);    // m/s^2 per axis (1 sigma)
+  j.set("turn_on_gyro_bias", imu.bias_gyro0_sigma);  // rad/s per axis (1 sigma)
   j.set("texture_seed", static_cast<Count>(a.texture_seed));
   j.set("blur_exposure_s", a.blur_exposure);
   j.set("gain_amplitude", a.gain_amplitude);

@@ -58,18 +58,26 @@ inline void add_sim_options(CLI::App* c, SimArgs& a) {
   c->add_option("--gain-seed", a.gain_seed, "seed of the exposure steps (default 1)");
 }
 
+// The synthetic IMU the options describe (--no-imu-noise: the exact IMU,
+// no bias at all).
+inline sim::ImuOptions imu_options(const SimArgs& a) {
+  sim::ImuOptions o;
+  o.rate_hz = a.imu_rate;
+  o.seed = a.seed;
+  o.noise = !a.no_imu_noise;
+  if (o.noise) {
+    o.bias_acc0_sigma = a.turn_on_acc_bias;
+    o.bias_gyro0_sigma = a.turn_on_gyro_bias;
+  }
+  return o;
+}
+
 // Builds the sequence the options describe. Throws std::exception with a
 // message naming the option or file.
 inline sim::Sequence make_sequence(const SimArgs& a) {
   sim::SequenceOptions o;
   o.fps = a.fps;
-  o.imu.rate_hz = a.imu_rate;
-  o.imu.seed = a.seed;
-  o.imu.noise = !a.no_imu_noise;
-  if (o.imu.noise) {  // --no-imu-noise: the exact IMU, no bias at all
-    o.imu.bias_acc0_sigma = a.turn_on_acc_bias;
-    o.imu.bias_gyro0_sigma = a.turn_on_gyro_bias;
-  }
+  o.imu = imu_options(a);
   o.textures.seed = a.texture_seed;
   o.textures.image_share = a.texture_share;
   for (const std::string& f : a.texture_images) o.textures.images.push_back(dataset::load_grey(f));

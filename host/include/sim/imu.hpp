@@ -50,6 +50,7 @@ struct ImuOptions {
   double bias_acc0_sigma = 0.0;   // m/s^2 per axis, >= 0: turn-on accelerometer bias drawn about bias_acc0
   double bias_gyro0_sigma = 0.0;  // rad/s per axis, >= 0: turn-on gyroscope bias drawn about bias_gyro0
   Eigen::Vector3d gravity = Eigen::Vector3d(0.0, 0.0, -9.81);  // m/s^2, world frame
+  void validate() const;  // throws std::invalid_argument naming the field
 };
 
 struct ImuSample {
@@ -64,11 +65,12 @@ struct ImuSample {
 inline constexpr uint64_t kTurnOnSeedSalt = 0x9e3779b97f4a7c15ULL;
 
 // The initial biases of a record under `opt` (turn-on draws included).
+// Throws std::invalid_argument on invalid options.
 void initial_biases(const ImuOptions& opt, Eigen::Vector3d* bias_acc, Eigen::Vector3d* bias_gyro);
 
 // Samples at t0 + k / rate_hz for k = 0, 1, ... while <= t1 (+1e-9 s).
-// Throws std::invalid_argument on rate <= 0, t1 < t0 or a negative or
-// non-finite turn-on sigma.
+// Throws std::invalid_argument on invalid options (ImuOptions::validate) or
+// t1 < t0.
 std::vector<ImuSample> simulate_imu(const Path& traj, double t0, double t1, const ImuOptions& opt = {});
 
 // The noise-free measurement at a state (no bias, no noise).

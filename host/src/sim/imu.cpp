@@ -11,10 +11,15 @@ void ideal_imu(const State& s, const Eigen::Vector3d& gravity, Eigen::Vector3d* 
   *gyro = s.omega_b;
 }
 
-void initial_biases(const ImuOptions& opt, Eigen::Vector3d* bias_acc, Eigen::Vector3d* bias_gyro) {
+void ImuOptions::validate() const {
+  if (!(rate_hz > 0) || !std::isfinite(rate_hz)) throw std::invalid_argument("sim::ImuOptions: rate_hz must be > 0");
   auto valid = [](double v) { return v >= 0 && std::isfinite(v); };
-  if (!valid(opt.bias_acc0_sigma)) throw std::invalid_argument("sim::ImuOptions: bias_acc0_sigma must be finite and >= 0 (m/s^2)");
-  if (!valid(opt.bias_gyro0_sigma)) throw std::invalid_argument("sim::ImuOptions: bias_gyro0_sigma must be finite and >= 0 (rad/s)");
+  if (!valid(bias_acc0_sigma)) throw std::invalid_argument("sim::ImuOptions: bias_acc0_sigma must be finite and >= 0 (m/s^2)");
+  if (!valid(bias_gyro0_sigma)) throw std::invalid_argument("sim::ImuOptions: bias_gyro0_sigma must be finite and >= 0 (rad/s)");
+}
+
+void initial_biases(const ImuOptions& opt, Eigen::Vector3d* bias_acc, Eigen::Vector3d* bias_gyro) {
+  opt.validate();
   *bias_acc = opt.bias_acc0;
   *bias_gyro = opt.bias_gyro0;
   if (opt.bias_acc0_sigma == 0 && opt.bias_gyro0_sigma == 0) return;
@@ -25,7 +30,7 @@ void initial_biases(const ImuOptions& opt, Eigen::Vector3d* bias_acc, Eigen::Vec
 }
 
 std::vector<ImuSample> simulate_imu(const Path& traj, double t0, double t1, const ImuOptions& opt) {
-  if (!(opt.rate_hz > 0)) throw std::invalid_argument("sim::simulate_imu: rate_hz must be positive");
+  opt.validate();
   if (!(t1 >= t0)) throw std::invalid_argument("sim::simulate_imu: t1 < t0");
   const double dt = 1.0 / opt.rate_hz;
   const auto n = static_cast<size_t>(std::floor((t1 - t0) * opt.rate_hz + 1e-9 * opt.rate_hz)) + 1;

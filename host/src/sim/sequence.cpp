@@ -31,11 +31,7 @@ void SequenceOptions::validate() const {
   auto positive = [](double v) { return v > 0 && std::isfinite(v); };
   if (!positive(duration_s)) throw std::invalid_argument("SequenceOptions: duration_s must be > 0");
   if (!positive(fps)) throw std::invalid_argument("SequenceOptions: fps must be > 0");
-  if (!positive(imu.rate_hz)) throw std::invalid_argument("SequenceOptions: imu.rate_hz must be > 0");
-  if (!(imu.bias_acc0_sigma >= 0) || !std::isfinite(imu.bias_acc0_sigma))
-    throw std::invalid_argument("SequenceOptions: imu.bias_acc0_sigma must be finite and >= 0 (m/s^2)");
-  if (!(imu.bias_gyro0_sigma >= 0) || !std::isfinite(imu.bias_gyro0_sigma))
-    throw std::invalid_argument("SequenceOptions: imu.bias_gyro0_sigma must be finite and >= 0 (rad/s)");
+  imu.validate();
   if (!(blur_exposure_s >= 0) || blur_exposure_s > 1.0 / fps + 1e-12)
     throw std::invalid_argument("SequenceOptions: blur_exposure_s must be in [0, 1 / fps]");
   if (blur_samples < 1) throw std::invalid_argument("SequenceOptions: blur_samples must be >= 1");
