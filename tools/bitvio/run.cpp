@@ -522,12 +522,17 @@ void add_run_options(CLI::App* c, RunArgs& a) {
   c->add_option("--out", a.out, "write DIR/<sequence>/{bitvo,bitvio,imu_only,groundtruth}.tum, plots and DIR/report.json")
       ->type_name("DIR");
   c->add_option("--mode", a.mode, "fusion of BIT-VO's poses: relative | absolute (default relative)");
-  c->add_option("--relative-interval", a.relative_interval, "s between the two poses of a relative measurement (default " + std::to_string(a.relative_interval) + ")");
+  c->add_option("--relative-interval", a.relative_interval,
+                "s between the two poses of a relative measurement (default " + std::to_string(a.relative_interval) + ")");
+  c->add_option("--gyro-relative-interval", a.gyro_relative_interval,
+                "the same with --gyro-aided (default " + std::to_string(a.gyro_relative_interval) + ")");
   c->add_option("--vo-latency", a.vo_latency,
                 "s from a frame until its BIT-VO pose reaches the filter, which applies it at the frame's time "
                 "from its buffer (relative mode, below 0.5; default 0)");
   c->add_option("--vo-cov-scale", a.vo_covariance_scale,
                 "variance factor on BIT-VO's pose covariance before fusion (default " + std::to_string(a.vo_covariance_scale) + ")");
+  c->add_option("--gyro-vo-cov-scale", a.gyro_vo_covariance_scale,
+                "the same for a gyro-aided pose, --gyro-aided (default " + std::to_string(a.gyro_vo_covariance_scale) + ")");
   c->add_option("--scale-rw", a.scale_random_walk,
                 "relative random walk of the VO scale [1/sqrt(s)] (default " + std::to_string(a.scale_random_walk) + ")");
   c->add_option("--scale-window", a.scale_window,
@@ -623,11 +628,13 @@ int cmd_run(const RunArgs& a) {
   apply_bitvo_options(a.bitvo, &o.vo.odometry);
   o.mode = pipeline::parse_vio_mode(a.mode);
   o.relative_interval_s = a.relative_interval;
+  o.gyro_relative_interval_s = a.gyro_relative_interval;
   o.vo_latency_s = a.vo_latency;
   o.vo.noise = a.noise;
   o.vo.gyro_aided = a.gyro_aided;
   o.condition_gyro_poses = !a.unconditioned_gyro_poses;
   o.vo_covariance_scale = a.vo_covariance_scale;
+  o.gyro_vo_covariance_scale = a.gyro_vo_covariance_scale;
   o.relative_scale_sigma = a.relative_scale_sigma;
   o.ambiguity_sigma_rad = a.ambiguity_sigma;
   o.ekf.scale_random_walk = a.scale_random_walk;
@@ -692,11 +699,15 @@ int cmd_run(const RunArgs& a) {
   Json report = Json::object();
   report.set("mode", a.mode);
   report.set("noise", a.noise);
-  report.set("relative_interval_s", o.relative_interval_s);
+  report.set("relative_interval_s", o.relative_interval());  // the run's: --gyro-relative-interval with --gyro-aided
+  report.set("vo_covariance_scale", o.vo_covariance_scale);
   report.set("vo_latency_s", o.vo_latency_s);
   report.set("bitvo_options", bitvo_options_json(a.bitvo));
   report.set("gyro_aided", a.gyro_aided);
-  if (a.gyro_aided) report.set("condition_gyro_poses", o.condition_gyro_poses);
+  if (a.gyro_aided) {
+    report.set("condition_gyro_poses", o.condition_gyro_poses);
+    report.set("gyro_vo_covariance_scale", o.gyro_vo_covariance_scale);
+  }
   report.set("fault_options", fault_options_json(source_faults, o.vo_faults));
   report.set("simulator", simulator_json(a.sim));
   report.set("sequences", std::move(seqs));
