@@ -176,7 +176,7 @@ TEST_CASE("BIT-VIO on gyro-aided BIT-VO: suite B in the room of texture seed 2 w
   REQUIRE(r.bitvio_se3->ate_trans_m.rmse <= 0.015 * r.vo.path_length_m);
   REQUIRE(r.vo.gyro_frames + 1 == r.vo.tracked);
   REQUIRE(r.vo.gyro_faults == 0);
-  REQUIRE(r.updates >= 8);  // relative poses 0.3 s apart (gyro_relative_interval_s): 9 of them
+  REQUIRE(r.updates >= 10);
   REQUIRE(all_finite(r.bitvio));
 }
 
@@ -187,23 +187,34 @@ TEST_CASE("gyro-aided BIT-VO's relative poses: the translation conditioned on th
   // claims directions some 5x (in sigma) wider than they are, with a coupling
   // to rotation that the errors lack. Conditioned on the rotation
   // (fusion::condition_on_rotation, VioRunOptions::condition_gyro_poses) the
-  // NEES of the relative poses the filter is given is near its 2 dof: 1.93
-  // over B's 9 (0.3 s apart, variance factor 8: the gyro-aided defaults),
-  // against 0.048 unconditioned (2.39 and 0.070 over 14 poses 0.2 s apart
-  // at factor 4; 6.59 unaided, where the gate keeps the worst out). The
-  // rotation's stays far below its 3 dof on purpose: its error is the
-  // gyro's, which the filter already holds.
+  // NEES of the relative poses the filter is given is near its 2 dof: 1.41
+  // over B's 14 at the gyro-aided variance factor 8, against 0.041
+  // unconditioned (2.39 and 0.070 at factor 4; 6.59 unaided, where the gate
+  // keeps the worst out). The rotation's stays far below its 3 dof on
+  // purpose: its error is the gyro's, which the filter already holds.
   pipeline::VioRunOptions o;
   o.vo.gyro_aided = true;
   REQUIRE(o.condition_gyro_poses);  // the default
+  REQUIRE(o.gyro_vo_covariance_scale == 8.0);
   const pipeline::VioRunResult c = run("B", 0, o);
+  // The gyro-aided factor, not the unaided one, scales these poses: at half
+  // of it the NEES grows (not quite twice: the scale noise is added after).
+  o.gyro_vo_covariance_scale = 4.0;
+  o.vo_covariance_scale = 1000.0;
+  const pipeline::VioRunResult c4 = run("B", 0, o);
+  o = pipeline::VioRunOptions{};
+  o.vo.gyro_aided = true;
   o.condition_gyro_poses = false;
   const pipeline::VioRunResult u = run("B", 0, o);
-  const pipeline::RelativeNees &nc = c.relative_nees, &nu = u.relative_nees;
+  const pipeline::RelativeNees &nc = c.relative_nees, &nu = u.relative_nees, &n4 = c4.relative_nees;
   INFO("conditioned: " << nc.poses << " poses, direction " << nc.direction << ", rotation " << nc.rotation
-                       << "; unconditioned: " << nu.poses << " poses, direction " << nu.direction);
-  REQUIRE(nc.poses >= 8);
-  REQUIRE(nu.poses >= 8);
+                       << "; unconditioned: " << nu.poses << " poses, direction " << nu.direction
+                       << "; factor 4: " << n4.poses << " poses, direction " << n4.direction);
+  REQUIRE(n4.poses >= 12);
+  REQUIRE(n4.direction > 1.3 * nc.direction);
+  REQUIRE(n4.direction < 2.0 * nc.direction);
+  REQUIRE(nc.poses >= 12);
+  REQUIRE(nu.poses >= 12);
   REQUIRE(nc.direction > 0.8);
   REQUIRE(nc.direction < 4.5);
   REQUIRE(nu.direction < 0.4);
@@ -567,9 +578,6 @@ TEST_CASE("BIT-VIO: a source without an IMU is refused by name", "[pipeline][vio
   pipeline::VioRunOptions bad;
   bad.relative_interval_s = 0;
   CHECK_THROWS_WITH(bad.validate(), Catch::Contains("relative_interval_s"));
-  bad = pipeline::VioRunOptions{};
-  bad.gyro_relative_interval_s = -1;
-  CHECK_THROWS_WITH(bad.validate(), Catch::Contains("gyro_relative_interval_s"));
   bad = pipeline::VioRunOptions{};
   bad.gyro_vo_covariance_scale = 0;
   CHECK_THROWS_WITH(bad.validate(), Catch::Contains("gyro_vo_covariance_scale"));

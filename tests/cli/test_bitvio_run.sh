@@ -65,10 +65,9 @@ expect_eq "json mode" "$(jget "$T/j.json" mode)" absolute
 expect_eq "json name" "$(jget "$T/j.json" sequences.0.name)" C
 expect_eq "gyro_aided in the report" "$(jget "$T/j.json" gyro_aided)" true
 expect_eq "gyro_aided off by default" "$(jget "$R" gyro_aided)" false
-# Gyro-aided poses have their own interval and variance factor.
-expect_eq "gyro-aided interval in the report" "$(jget "$T/j.json" relative_interval_s)" 0.3
-expect_eq "interval by default" "$(jget "$R" relative_interval_s)" 0.2
+# Gyro-aided poses have their own variance factor.
 expect_eq "gyro-aided factor in the report" "$(jget "$T/j.json" gyro_vo_covariance_scale)" 8
+expect_eq "no gyro-aided factor by default" "$(jget "$R" gyro_vo_covariance_scale)" "<missing gyro_vo_covariance_scale>"
 expect_eq "factor by default" "$(jget "$R" vo_covariance_scale)" 4
 expect_eq "gyro frames = tracked - 1" "$(jget "$T/j.json" sequences.0.bitvo.gyro_frames)" \
   "$(($(jget "$T/j.json" sequences.0.bitvo.tracked) - 1))"
@@ -104,7 +103,6 @@ expect_eq "real-imu init" "$(jget "$T/ri/report.json" sequences.0.bitvio.init)" 
 expect_error "bad mode" "relative" "absolute" -- "$BITVIO" run C --mode sideways
 expect_error "bad covariance scale" "vo_covariance_scale" -- "$BITVIO" run C --vo-cov-scale -1
 expect_error "bad interval" "relative_interval_s" -- "$BITVIO" run C --relative-interval 0
-expect_error "bad gyro-aided interval" "gyro_relative_interval_s" -- "$BITVIO" run C --gyro-relative-interval -1
 expect_error "bad gyro-aided factor" "gyro_vo_covariance_scale" -- "$BITVIO" run C --gyro-vo-cov-scale 0
 expect_error "latency beyond the buffer" "vo_latency_s" "buffer_s" -- "$BITVIO" run C --vo-latency 0.6
 expect_error "latency in absolute mode" "vo_latency_s" "relative" -- "$BITVIO" run C --vo-latency 0.05 --mode absolute

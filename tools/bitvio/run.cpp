@@ -524,8 +524,6 @@ void add_run_options(CLI::App* c, RunArgs& a) {
   c->add_option("--mode", a.mode, "fusion of BIT-VO's poses: relative | absolute (default relative)");
   c->add_option("--relative-interval", a.relative_interval,
                 "s between the two poses of a relative measurement (default " + std::to_string(a.relative_interval) + ")");
-  c->add_option("--gyro-relative-interval", a.gyro_relative_interval,
-                "the same with --gyro-aided (default " + std::to_string(a.gyro_relative_interval) + ")");
   c->add_option("--vo-latency", a.vo_latency,
                 "s from a frame until its BIT-VO pose reaches the filter, which applies it at the frame's time "
                 "from its buffer (relative mode, below 0.5; default 0)");
@@ -628,7 +626,6 @@ int cmd_run(const RunArgs& a) {
   apply_bitvo_options(a.bitvo, &o.vo.odometry);
   o.mode = pipeline::parse_vio_mode(a.mode);
   o.relative_interval_s = a.relative_interval;
-  o.gyro_relative_interval_s = a.gyro_relative_interval;
   o.vo_latency_s = a.vo_latency;
   o.vo.noise = a.noise;
   o.vo.gyro_aided = a.gyro_aided;
@@ -699,7 +696,7 @@ int cmd_run(const RunArgs& a) {
   Json report = Json::object();
   report.set("mode", a.mode);
   report.set("noise", a.noise);
-  report.set("relative_interval_s", o.relative_interval());  // the run's: --gyro-relative-interval with --gyro-aided
+  report.set("relative_interval_s", o.relative_interval_s);
   report.set("vo_covariance_scale", o.vo_covariance_scale);
   report.set("vo_latency_s", o.vo_latency_s);
   report.set("bitvo_options", bitvo_options_json(a.bitvo));

@@ -43,7 +43,6 @@ struct RunArgs {
   std::string out;                    // empty: print only
   std::string mode = "relative", noise = "off";
   double relative_interval = pipeline_defaults().relative_interval_s;       // s
-  double gyro_relative_interval = pipeline_defaults().gyro_relative_interval_s;  // s, with --gyro-aided
   double vo_latency = pipeline_defaults().vo_latency_s;                     // s
   double vo_covariance_scale = pipeline_defaults().vo_covariance_scale;     // variance factor
   double gyro_vo_covariance_scale = pipeline_defaults().gyro_vo_covariance_scale;  // variance factor, gyro-aided poses

@@ -76,7 +76,6 @@ void VioRunOptions::validate() const {
     if (!(v >= 0) || !std::isfinite(v)) throw std::invalid_argument(std::string("VioRunOptions: ") + name + " must be >= 0");
   };
   pos(relative_interval_s, "relative_interval_s");
-  pos(gyro_relative_interval_s, "gyro_relative_interval_s");
   nonneg(absolute_interval_s, "absolute_interval_s");
   pos(vo_covariance_scale, "vo_covariance_scale");
   pos(gyro_vo_covariance_scale, "gyro_vo_covariance_scale");
@@ -590,7 +589,7 @@ class Vio {
         }
         return;
       }
-      if (seconds(cur.t_ns - ref_.t_ns) < o_.relative_interval() - 1e-6) return;
+      if (seconds(cur.t_ns - ref_.t_ns) < o_.relative_interval_s - 1e-6) return;
       Vector3d p_z;
       Quaterniond q_z;
       Matrix6d S_z;
@@ -688,7 +687,7 @@ class Vio {
   // Lambda by least squares over the buffered pairs: the VO's camera
   // displacements d_v (in the earlier camera's frame, vision units) against
   // the filter's d_m (same, metres), d_v = lambda d_m, pairs about
-  // relative_interval() apart and not overlapping.
+  // relative_interval_s apart and not overlapping.
   bool fit_scale() {
     const ScalePair& f = scale_.front();
     const ScalePair& l = scale_.back();
@@ -698,7 +697,7 @@ class Vio {
     if (path < o_.min_scale_motion_m) return trim_scale();
     std::vector<Vector3d> dv, dm;
     for (size_t i = 0, j = 1; j < scale_.size(); ++j) {
-      if (seconds(scale_[j].vo.t_ns - scale_[i].vo.t_ns) < o_.relative_interval() - 1e-6) continue;
+      if (seconds(scale_[j].vo.t_ns - scale_[i].vo.t_ns) < o_.relative_interval_s - 1e-6) continue;
       dv.push_back(scale_[i].vo.q.conjugate() * (scale_[j].vo.p - scale_[i].vo.p));
       dm.push_back(scale_[i].T_w_c.q_w_b.conjugate() * (scale_[j].T_w_c.p_w_b - scale_[i].T_w_c.p_w_b));
       i = j;

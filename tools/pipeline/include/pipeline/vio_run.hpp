@@ -90,14 +90,6 @@ struct VioRunOptions {
   // its rotation drifts (0.49 -> 0.60 deg); 0.2 s gave the lowest BIT-VIO
   // error of 0.1, 0.2, 0.3 and 0.5 s (docs/results.md).
   double relative_interval_s = 0.2;
-  // s, > 0: the same with gyro-aided BIT-VO (vo.gyro_aided). Its rotation is
-  // the gyro's, so a longer interval only adds parallax; 0.3 s with
-  // gyro_vo_covariance_scale 8 gave the lowest error of the settings
-  // measured over six seed pairs, with and without turn-on IMU biases
-  // (docs/results.md, "Gyro-aided BIT-VO").
-  double gyro_relative_interval_s = 0.3;
-  // The interval this run's relative poses (and scale fits) span.
-  double relative_interval() const { return vo.gyro_aided ? gyro_relative_interval_s : relative_interval_s; }
   double absolute_interval_s = 0.0;    // s, >= 0: Absolute mode, least time between pose updates (0: every frame)
   // s, >= 0: BIT-VO's processing delay. A pose of the frame at t reaches the
   // filter at the first frame at or after t + vo_latency_s, when the IMU has
@@ -120,9 +112,10 @@ struct VioRunOptions {
   double vo_covariance_scale = 4.0;    // > 0
   // The factor for a gyro-aided pose (FrameStats::gyro_prior; its
   // translation conditioned on the gyro's rotation, condition_gyro_poses).
-  // Its NEES is near its dof at 4, yet 8 fuses better: successive intervals'
-  // scale errors share their sign, which white noise per pose does not model
-  // (docs/results.md).
+  // Its NEES is near its dof at 4, yet 8 fused better over six seed pairs,
+  // with and without turn-on IMU biases, and on the real-IMU sequence:
+  // successive intervals' scale errors share their sign, which white noise
+  // per pose does not model (docs/results.md, "Gyro-aided BIT-VO").
   double gyro_vo_covariance_scale = 8.0;  // > 0
   // Relative mode: BIT-VO's covariance holds its map fixed, so it misses
   // the map's scale error, which wanders from one interval to the next.
