@@ -108,7 +108,8 @@ struct VioRunOptions {
   // BIT-VO's covariance is its pixel-noise model (pose_optimizer.hpp); the
   // variance factor applied before fusion. Relative poses' NEES against the
   // truth is about 3x their dof at 1; 4 gave the lowest ATE on the suite and
-  // under its faults (factors 3 to 8 measured: docs/results.md).
+  // under its faults (factors 3 to 8 measured: docs/results.md). Unaided
+  // poses; a gyro-aided one takes gyro_vo_covariance_scale.
   double vo_covariance_scale = 4.0;    // > 0
   // The factor for a gyro-aided pose (FrameStats::gyro_prior; its
   // translation conditioned on the gyro's rotation, condition_gyro_poses).
@@ -132,8 +133,9 @@ struct VioRunOptions {
   // (fusion::condition_on_rotation): the gyro fixed that rotation, so the
   // points' rotation-translation ambiguity is not in its error. Measured on
   // the suite's relative poses against the truth (docs/results.md): NEES of
-  // the translation's direction 1.5 for 2 dof conditioned, 0.07 not. false:
-  // the points' covariance as it is. Unaided poses are never conditioned.
+  // the translation's direction 1.5 for 2 dof conditioned, 0.07 not (at
+  // variance factor 4). false: the points' covariance as it is. Unaided
+  // poses are never conditioned.
   bool condition_gyro_poses = true;
   double still_window_s = 0.3;         // s, > 0: IMU at the start tested for stillness
   // A still start then keeps averaging while the IMU stays still: its gyro
