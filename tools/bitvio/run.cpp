@@ -528,7 +528,7 @@ void add_run_options(CLI::App* c, RunArgs& a) {
                 "s from a frame until its BIT-VO pose reaches the filter, which applies it at the frame's time "
                 "from its buffer (relative mode, below 0.5; default 0)");
   c->add_option("--vo-cov-scale", a.vo_covariance_scale,
-                "variance factor on BIT-VO's pose covariance before fusion (default " + std::to_string(a.vo_covariance_scale) + ")");
+                "variance factor on an unaided BIT-VO pose's covariance before fusion (default " + std::to_string(a.vo_covariance_scale) + ")");
   c->add_option("--gyro-vo-cov-scale", a.gyro_vo_covariance_scale,
                 "the same for a gyro-aided pose, --gyro-aided (default " + std::to_string(a.gyro_vo_covariance_scale) + ")");
   c->add_option("--scale-rw", a.scale_random_walk,
