@@ -125,24 +125,31 @@ void BM_ekf_update_pose(benchmark::State& st) {
   }
 }
 
-// The whole pipeline on suite F: render (not counted), emulated front end,
-// BIT-VO and the filter. Counters: pipeline frames per second of host time
-// and the real-time factor (sequence time / pipeline time).
+// The whole pipeline on suite F: rendering, emulated front end, BIT-VO and
+// the filter. Arg 0: one thread, stage after stage; arg 1: pipelined (the
+// default: the renderer and the front end each on a thread of their own).
+// Counters: frames per second of the stages' summed host time (rendering
+// excluded), its real-time factor at 300 FPS, and frames per second of wall
+// clock with the rendering, the figure a pipelined run is for.
 void BM_vio_pipeline(benchmark::State& st) {
-  double fps = 0, rtf = 0, wall_fps = 0;
+  double fps = 0, rtf = 0, wall_fps = 0, wall_rtf = 0;
   for (auto _ : st) {
     sim::SequenceOptions so;
     so.duration_s = sim::path_from_spec("F")->duration();
     sim::Sequence seq(sim::path_from_spec("F"), so);
     pipeline::SimSource src(seq, "F");
-    const pipeline::VioRunResult r = pipeline::run_vio(src, pipeline::VioRunOptions{});
+    pipeline::VioRunOptions o;
+    o.vo.stages.pipelined = st.range(0) == 1;
+    const pipeline::VioRunResult r = pipeline::run_vio(src, o);
     fps = static_cast<double>(r.vo.frames) / r.pipeline_s;
     rtf = r.sequence_s / r.pipeline_s;
     wall_fps = static_cast<double>(r.vo.frames) / r.wall_s;
+    wall_rtf = r.sequence_s / r.wall_s;
   }
   st.counters["pipeline_frames_per_s"] = fps;
   st.counters["realtime_factor_at_300fps"] = rtf;
   st.counters["wall_frames_per_s_incl_render"] = wall_fps;
+  st.counters["wall_realtime_factor_at_300fps"] = wall_rtf;
 }
 
 }  // namespace
@@ -150,7 +157,7 @@ void BM_vio_pipeline(benchmark::State& st) {
 BENCHMARK(BM_ekf_propagate)->Arg(0)->Arg(1);
 BENCHMARK(BM_ekf_update_relative);
 BENCHMARK(BM_ekf_update_pose);
-BENCHMARK(BM_vio_pipeline)->Unit(benchmark::kMillisecond)->Iterations(1);
+BENCHMARK(BM_vio_pipeline)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_render)->UseRealTime();
 BENCHMARK(BM_bitvo_sequence)->Unit(benchmark::kMillisecond)->Iterations(3);
 BENCHMARK_MAIN();

@@ -120,6 +120,10 @@ add_executable(test_pipeline_vo test_pipeline_vo.cpp)
 target_link_libraries(test_pipeline_vo PRIVATE bitvio_pipeline test_main)
 catch_discover_tests(test_pipeline_vo)
 # BIT-VIO end to end: front end, BIT-VO and the iterated EKF (tools/pipeline/vio_run.hpp).
+add_executable(test_pipeline_stages test_pipeline_stages.cpp)
+target_link_libraries(test_pipeline_stages PRIVATE bitvio_pipeline test_main)
+catch_discover_tests(test_pipeline_stages)
+
 add_executable(test_pipeline_vio test_pipeline_vio.cpp test_pipeline_faults.cpp)
 target_link_libraries(test_pipeline_vio PRIVATE bitvio_pipeline test_main)
 catch_discover_tests(test_pipeline_vio)

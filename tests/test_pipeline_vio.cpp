@@ -586,8 +586,10 @@ TEST_CASE("BIT-VIO: a source without an IMU is refused by name", "[pipeline][vio
   CHECK_THROWS_WITH(bad.validate(), Catch::Contains("max_spike_run"));
 }
 
-TEST_CASE("BIT-VIO: the same sequence gives bit-identical trajectories", "[pipeline][vio]") {
-  const pipeline::VioRunResult a = run("D", 3.0), b = run("D", 3.0);
+TEST_CASE("BIT-VIO: the same sequence gives bit-identical trajectories pipelined and on one thread", "[pipeline][vio]") {
+  pipeline::VioRunOptions one_thread;
+  one_thread.vo.stages.pipelined = false;
+  const pipeline::VioRunResult a = run("D", 3.0), b = run("D", 3.0, one_thread);
   REQUIRE(a.bitvio.size() == b.bitvio.size());
   REQUIRE(a.updates > 0);
   for (size_t i = 0; i < a.bitvio.size(); ++i) {

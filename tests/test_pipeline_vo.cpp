@@ -58,15 +58,19 @@ TEST_CASE("BIT-VO on suite C (straight) through the emulated front end: ATE <= 3
   check_suite("C");
 }
 
-TEST_CASE("pipeline: the same sequence gives bit-identical trajectories", "[pipeline][vo]") {
+TEST_CASE("pipeline: the same sequence gives bit-identical trajectories pipelined and on one thread", "[pipeline][vo]") {
   sim::SequenceOptions so;
   so.duration_s = 2.8;  // C starts still (0.5 s) and BIT-VO's first pose comes at 1.94 s
-  auto once = [&]() {
+  auto once = [&](bool pipelined) {
     sim::Sequence seq(sim::path_from_spec("C"), so);
     pipeline::SimSource src(seq, "C");
-    return pipeline::run_vo(src, pipeline::VoRunOptions{});
+    pipeline::VoRunOptions o;
+    o.stages.pipelined = pipelined;
+    return pipeline::run_vo(src, o);
   };
-  const pipeline::VoRunResult a = once(), b = once();
+  const pipeline::VoRunResult a = once(true), b = once(false);
+  CHECK(a.pipelined);
+  CHECK_FALSE(b.pipelined);
   REQUIRE(a.estimate.size() == b.estimate.size());
   REQUIRE(a.estimate.size() > 100);
   for (size_t i = 0; i < a.estimate.size(); ++i) {

@@ -13,6 +13,7 @@ target_link_libraries(bitvio_cli PRIVATE eval sim bitvio_pipeline CLI11::CLI11)
 # The focal plane wired to BIT-VO (and, later, to the filter): used by the
 # bitvio command and by the end-to-end tests. Host libraries never see the
 # emulator; this is the one place that joins them.
-add_library(bitvio_pipeline pipeline/src/source.cpp pipeline/src/vo_run.cpp pipeline/src/vio_run.cpp)
+add_library(bitvio_pipeline pipeline/src/source.cpp pipeline/src/stages.cpp pipeline/src/vo_run.cpp pipeline/src/vio_run.cpp)
 target_include_directories(bitvio_pipeline PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/pipeline/include)
-target_link_libraries(bitvio_pipeline PUBLIC bitvo fusion kernels sim eval dataset bitvio_options)
+find_package(Threads REQUIRED)
+target_link_libraries(bitvio_pipeline PUBLIC bitvo fusion kernels sim eval dataset bitvio_options PRIVATE Threads::Threads)

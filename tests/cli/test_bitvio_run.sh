@@ -56,13 +56,20 @@ CHECKS=$((CHECKS + 1))
 # Fusion from 2.4 s, a relative pose every 0.2 s: 6 tried, 3 applied.
 [ "$(jget "$R" sequences.0.bitvio.updates)" -ge 3 ] || fail "too few fused poses: $(jget "$R" sequences.0.bitvio.updates)"
 
-# JSON on stdout, no plots, absolute mode, gyro-aided BIT-VO, turn-on IMU biases.
+# JSON on stdout, no plots, absolute mode, gyro-aided BIT-VO, turn-on IMU biases, on one thread.
 run "$BITVIO" run C --duration 3.6 --mode absolute --no-progress --json --gyro-aided --turn-on-acc-bias 0.05 \
-  --turn-on-gyro-bias 0.003
+  --turn-on-gyro-bias 0.003 --one-thread
 expect_eq "json exit code" "$RC" 0
 echo "$OUT" >"$T/j.json"
 expect_eq "json mode" "$(jget "$T/j.json" mode)" absolute
 expect_eq "json name" "$(jget "$T/j.json" sequences.0.name)" C
+# Pipelined by default (the source and the front end on threads of their own), not with --one-thread.
+expect_eq "pipelined by default" "$(jget "$R" sequences.0.timing.pipelined)" true
+expect_eq "one thread" "$(jget "$T/j.json" sequences.0.timing.pipelined)" false
+CHECKS=$((CHECKS + 1))
+awk -v w="$(jget "$R" sequences.0.timing.wall_fps)" -v s="$(jget "$R" sequences.0.timing.wall_s)" \
+  'BEGIN { exit !(w > 0 && s > 0 && (w * s - 1081) ^ 2 < 1) }' ||
+  fail "wall_fps $(jget "$R" sequences.0.timing.wall_fps) is not frames / wall_s $(jget "$R" sequences.0.timing.wall_s)"
 expect_eq "gyro_aided in the report" "$(jget "$T/j.json" gyro_aided)" true
 expect_eq "gyro_aided off by default" "$(jget "$R" gyro_aided)" false
 # Gyro-aided poses have their own variance factor.

@@ -35,6 +35,14 @@ A=$(jget "$T/e.json" ate.rmse)
 B=$(jget "$T/c.json" ate_sim3.rmse)
 CHECKS=$((CHECKS + 1))
 awk -v a="$A" -v b="$B" 'BEGIN { d = a - b; if (d < 0) d = -d; exit !(d < 1e-6) }' || fail "eval of bitvo.tum: $A, summary says $B"
+# Pipelined by default; on one thread the trajectory is the same, byte for byte.
+expect_eq "pipelined by default" "$(jget "$T/c.json" pipelined)" true
+run "$BITVIO" vo C --duration 2.5 --out "$T/c1" --no-progress --json --one-thread
+expect_eq "one-thread exit code" "$RC" 0
+echo "$OUT" >"$T/c1.json"
+expect_eq "one thread" "$(jget "$T/c1.json" pipelined)" false
+CHECKS=$((CHECKS + 1))
+cmp -s "$T/c/bitvo.tum" "$T/c1/bitvo.tum" || fail "bitvo.tum differs between the pipelined and the one-thread run"
 
 # BIT-VO's options by name reach BIT-VO: a window of 5 keyframes holds at most 5
 # (the default holds up to 12, and this run makes more than 5), and the summary lists them.

@@ -37,6 +37,11 @@ inline Json stats_json(const eval::ErrorStats& s) {
 inline constexpr const char* kGyroAidedHelp =
     "gyro-aided tracking: the IMU's rotation between frames is a prior of each BIT-VO pose (default off)";
 
+// `--one-thread`: the stages one after another (pipeline::StageLoopOptions::pipelined).
+inline constexpr const char* kOneThreadHelp =
+    "run the source, the emulated front end and the host one after another on one thread, not each on its own "
+    "(the same results; each stage's time undisturbed by the others)";
+
 // `--bitvo KEY=VALUE` (repeatable): BIT-VO's options by name
 // (bitvo/option_table.hpp), applied in order, then validated, so a bad name,
 // value or range fails naming the option. `--bitvo list` prints the keys with

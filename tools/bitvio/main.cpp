@@ -149,6 +149,7 @@ struct VoArgs {
   int fast_threshold = kernels::FrontEndOptions{}.fast_threshold, max_corners = kernels::FrontEndOptions{}.max_corners;
   bool no_progress = false, json = false;
   bool gyro_aided = false;         // --gyro-aided
+  bool one_thread = false;         // --one-thread
   std::vector<std::string> bitvo;  // --bitvo KEY=VALUE
 };
 
@@ -178,6 +179,7 @@ int cmd_vo(const VoArgs& a, const bitvio_cli::SimArgs& sim) {
   o.front_end.fast_threshold = a.fast_threshold;
   o.front_end.max_corners = a.max_corners;
   o.gyro_aided = a.gyro_aided;
+  o.stages.pipelined = !a.one_thread;
   if (o.gyro_aided && !src->imu())
     throw std::invalid_argument(label + ": --gyro-aided needs an IMU, and the sequence has none (EuRoC: mav0/imu0)");
   std::ofstream frames, est;
@@ -230,7 +232,10 @@ int cmd_vo(const VoArgs& a, const bitvio_cli::SimArgs& sim) {
   }
   j.set("median_host_us", r.median_host_us);
   j.set("median_frontend_us", r.median_frontend_us);
+  j.set("source_s", r.source_s);
+  j.set("pipelined", r.pipelined);
   j.set("wall_s", r.wall_s);
+  j.set("wall_fps", r.wall_s > 0 ? static_cast<double>(r.frames) / r.wall_s : 0.0);
   if (!a.out.empty()) write_text((fs::path(a.out) / "summary.json").string(), j.dump() + "\n");
   if (a.json) {
     std::printf("%s\n", j.dump().c_str());
@@ -286,6 +291,7 @@ int main(int argc, char** argv) {
   voc->add_flag("--json", va.json, "print the summary as JSON");
   voc->add_option("--bitvo", va.bitvo, bitvio_cli::kBitvoOptionHelp)->type_name("KEY=VALUE");
   voc->add_flag("--gyro-aided", va.gyro_aided, bitvio_cli::kGyroAidedHelp);
+  voc->add_flag("--one-thread", va.one_thread, bitvio_cli::kOneThreadHelp);
   bitvio_cli::add_sim_options(voc, vsa);
   bitvio_cli::RunArgs ra;
   auto* runc = app.add_subcommand("run", "the whole BIT-VIO pipeline (front end, BIT-VO, iterated EKF) on sequences; none: the suite A..H");

@@ -340,7 +340,11 @@ Json sequence_json(const std::string& name, const pipeline::VioRunResult& r, con
   t.set("pipeline_s", r.pipeline_s);
   t.set("pipeline_fps", r.pipeline_s > 0 ? static_cast<double>(r.vo.frames) / r.pipeline_s : 0.0);
   t.set("realtime_factor", r.pipeline_s > 0 ? r.sequence_s / r.pipeline_s : 0.0);
+  t.set("source_s", r.vo.source_s);
+  t.set("pipelined", r.vo.pipelined);
   t.set("wall_s", r.wall_s);
+  t.set("wall_fps", r.wall_s > 0 ? static_cast<double>(r.vo.frames) / r.wall_s : 0.0);
+  t.set("wall_realtime_factor", r.wall_s > 0 ? r.sequence_s / r.wall_s : 0.0);
   j.set("timing", std::move(t));
   return j;
 }
@@ -575,6 +579,7 @@ void add_run_options(CLI::App* c, RunArgs& a) {
   c->add_flag("--unconditioned-gyro-poses", a.unconditioned_gyro_poses,
               "with --gyro-aided: fuse BIT-VO's covariance as the points give it, its translation not conditioned "
               "on the gyro's rotation (default: conditioned)");
+  c->add_flag("--one-thread", a.one_thread, kOneThreadHelp);
   c->add_flag("--no-plots", a.no_plots, "no PNG plots (no gnuplot needed)");
   c->add_flag("--json", a.json, "print the report as JSON");
   add_sim_options(c, a.sim);
@@ -629,6 +634,7 @@ int cmd_run(const RunArgs& a) {
   o.vo_latency_s = a.vo_latency;
   o.vo.noise = a.noise;
   o.vo.gyro_aided = a.gyro_aided;
+  o.vo.stages.pipelined = !a.one_thread;
   o.condition_gyro_poses = !a.unconditioned_gyro_poses;
   o.vo_covariance_scale = a.vo_covariance_scale;
   o.gyro_vo_covariance_scale = a.gyro_vo_covariance_scale;

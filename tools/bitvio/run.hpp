@@ -61,6 +61,7 @@ struct RunArgs {
   double extrinsic_sigma = pipeline_defaults().extrinsic_translation_sigma; // m, its prior when estimated
   bool no_progress = false, json = false, no_plots = false;
   bool gyro_aided = pipeline_defaults().vo.gyro_aided;                     // gyro rotation prior in BIT-VO's tracking
+  bool one_thread = !pipeline_defaults().vo.stages.pipelined;              // --one-thread
   bool unconditioned_gyro_poses = !pipeline_defaults().condition_gyro_poses;  // gyro-aided poses: the points' covariance as it is
   std::vector<std::string> bitvo;     // --bitvo KEY=VALUE: BIT-VO's options by name
   SimArgs sim;

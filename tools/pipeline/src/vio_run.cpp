@@ -1002,14 +1002,15 @@ VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::functi
   VioRunResult r;
   r.bitvio.reserve(src.size());
   r.imu_only.reserve(src.size());
-  SourceFrame sf;
+  SensorStage sensor(src.camera(), o.vo.front_end, o.vo.noise);
   TimingMedian filter_us;
   eval::JitterAccumulator filter_jitter;
   std::optional<int64_t> t0, t1;
   VoFaultInjector vo_faults(o.vo_faults);
-  while (src.next(sf)) {
+  for_each_sensed(src, sensor, o.vo.stages, [&](const SensedFrame& sensed) {
+    const SourceFrame& sf = sensed.source;
     vo.set_gyro_bias(vio.gyro_bias());  // gyro-aided tracking subtracts the filter's estimate
-    VoFrame vf = vo.process(sf);
+    VoFrame vf = vo.process(sensed);
     const VoFault fault = vo_faults.apply(sf, &vf, vio.lambda());
     VioFrame f = vio.step(sf, vf);
     f.vo_fault = fault;
@@ -1023,7 +1024,7 @@ VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::functi
       filter_jitter.add(f.T_w_c_filter);
     }
     if (on_frame) on_frame(f);
-  }
+  });
   vio.finish();
   r.vo = vo.take_result();
   r.init = vio.init();

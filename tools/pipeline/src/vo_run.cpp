@@ -8,9 +8,6 @@
 #include <string>
 #include <utility>
 
-#include "fpsp/device.hpp"
-#include "fpsp/noise.hpp"
-
 namespace pipeline {
 
 void VoRunOptions::validate() const {
@@ -20,6 +17,7 @@ void VoRunOptions::validate() const {
   if (!(std::isfinite(gyro_bias_sigma) && gyro_bias_sigma >= 0))
     throw std::invalid_argument("VoRunOptions: gyro_bias_sigma must be finite and >= 0 (rad/s)");
   gyro_limits.validate();
+  stages.validate();
 }
 
 void GyroLimits::validate() const {
@@ -38,14 +36,6 @@ bitvo::OdometryOptions with_camera(bitvo::OdometryOptions o, const dataset::Pinh
   return o;
 }
 
-fpsp::DeviceOptions device_for(const dataset::PinholeRadTan& camera, const std::string& noise) {
-  fpsp::DeviceOptions d;
-  d.rows = camera.height;
-  d.cols = camera.width;
-  d.noise = fpsp::NoiseOptions::preset(noise);
-  return d;
-}
-
 const VoRunOptions& validated(const VoRunOptions& o) {
   o.validate();
   return o;
@@ -54,8 +44,7 @@ const VoRunOptions& validated(const VoRunOptions& o) {
 }  // namespace
 
 VoRunner::VoRunner(const dataset::PinholeRadTan& camera, const VoRunOptions& o, const std::optional<ImuInfo>& imu)
-    : opt_(validated(o)), vo_(with_camera(o.odometry, camera)), fe_(o.front_end), dev_(device_for(camera, o.noise)),
-      imu_(imu) {
+    : opt_(validated(o)), vo_(with_camera(o.odometry, camera)), imu_(imu) {
   if (opt_.gyro_aided && !imu_) throw std::invalid_argument("VoRunOptions: gyro_aided needs a source with an IMU");
 }
 
@@ -81,18 +70,15 @@ std::optional<bitvo::RotationIncrement> VoRunner::gyro_increment(const SourceFra
   return inc;
 }
 
-VoFrame VoRunner::process(const SourceFrame& sf) {
-  img_.rows = sf.image.rows;
-  img_.cols = sf.image.cols;
-  img_.data = sf.image.data;
-  const auto t0 = std::chrono::steady_clock::now();
-  const readout::SensorFrame frame = fe_.process(dev_, img_, sf.t_ns);
-  const auto t1 = std::chrono::steady_clock::now();
+VoFrame VoRunner::process(const SensedFrame& sensed) {
+  const SourceFrame& sf = sensed.source;
   VoFrame vf;
-  vf.frontend_us = std::chrono::duration<double, std::micro>(t1 - t0).count();
-  vf.device_time_us = frame.cost.device_time_us;
+  vf.source_us = sensed.source_us;
+  vf.frontend_us = sensed.frontend_us;
+  vf.device_time_us = sensed.readout.cost.device_time_us;
+  r_.source_s += sensed.source_us * 1e-6;
   const std::optional<bitvo::RotationIncrement> gyro = opt_.gyro_aided ? gyro_increment(sf) : std::nullopt;
-  vf.stats = vo_.process(frame, gyro ? &*gyro : nullptr);
+  vf.stats = vo_.process(sensed.readout, gyro ? &*gyro : nullptr);
   if (vf.stats.gyro_prior) ++r_.gyro_frames;
   vf.gt_T_w_c = sf.gt_T_w_c;
   if (r_.frames == 0) t_first_ = sf.t_ns;
@@ -132,6 +118,7 @@ VoRunResult VoRunner::take_result() {
   r_ = VoRunResult{};
   r.median_host_us = host_us_.median();
   r.median_frontend_us = fe_us_.median();
+  r.pipelined = opt_.stages.pipelined;
   r.ate_sim3 = try_evaluate(r.groundtruth, r.estimate, eval::Alignment::Sim3);
   return r;
 }
@@ -197,12 +184,12 @@ std::optional<Eigen::Quaterniond> integrate_gyro(const std::optional<fusion::Imu
 VoRunResult run_vo(FrameSource& src, const VoRunOptions& o, const std::function<void(const VoFrame&)>& on_frame) {
   const auto wall0 = std::chrono::steady_clock::now();
   VoRunner runner(src.camera(), o, src.imu());
+  SensorStage sensor(src.camera(), o.front_end, o.noise);
   runner.reserve(src.size());
-  SourceFrame sf;
-  while (src.next(sf)) {
-    const VoFrame vf = runner.process(sf);
+  for_each_sensed(src, sensor, o.stages, [&](const SensedFrame& sensed) {
+    const VoFrame vf = runner.process(sensed);
     if (on_frame) on_frame(vf);
-  }
+  });
   VoRunResult r = runner.take_result();
   r.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
   return r;

@@ -28,6 +28,7 @@
 #include "eval/metrics.hpp"
 #include "kernels/front_end.hpp"
 #include "pipeline/source.hpp"
+#include "pipeline/stages.hpp"
 #include "pipeline/timing_median.hpp"
 
 namespace pipeline {
@@ -54,11 +55,15 @@ struct VoRunOptions {
   bool gyro_aided = false;
   double gyro_bias_sigma = 0.003;   // rad/s, >= 0: the gyro bias left after set_gyro_bias (none: all of it)
   GyroLimits gyro_limits;           // a frame with a fault gets no prior (counted)
+  // The source and the front end each on a thread of their own, ahead of
+  // BIT-VO (and the filter); the same results either way (pipeline/stages.hpp).
+  StageLoopOptions stages;
   void validate() const;            // throws std::invalid_argument naming the field
 };
 
 struct VoFrame {
   bitvo::FrameStats stats;
+  double source_us = 0;             // host time of the source (rendering or reading the image)
   double frontend_us = 0;           // host time of the emulated front end
   double device_time_us = 0;        // emulated device time of the frame
   std::optional<eval::Pose> gt_T_w_c;
@@ -75,19 +80,22 @@ struct VoRunResult {
   std::optional<eval::EvalResult> ate_sim3;  // with ground truth and >= 3 associated poses
   double median_host_us = 0;        // median BIT-VO time per frame (front end excluded)
   double median_frontend_us = 0;
+  double source_s = 0;              // host time of the source over the run (rendering, reading)
+  bool pipelined = false;           // the source and the front end ran on threads of their own (VoRunOptions::stages)
   size_t gyro_frames = 0;           // tracked frames whose pose had the gyro prior (gyro_aided)
   size_t gyro_faults = 0;           // frames after the first without an increment: a non-finite or
                                     // out-of-range sample, no sample yet, or a stamp not after the last
   double wall_s = 0;
 };
 
-// The per-frame step of run_vo, for pipelines that interleave other work
-// with it (run_vio): the front end and BIT-VO on one frame, with running totals.
+// The host side of run_vo, for pipelines that interleave other work with it
+// (run_vio): BIT-VO on one sensed frame (pipeline/stages.hpp), with running
+// totals.
 class VoRunner {
  public:
   // Validates o; throws std::invalid_argument if o.gyro_aided and no imu.
   VoRunner(const dataset::PinholeRadTan& camera, const VoRunOptions& o, const std::optional<ImuInfo>& imu = {});
-  VoFrame process(const SourceFrame& f);
+  VoFrame process(const SensedFrame& f);
   // The gyro bias (rad/s, IMU frame) subtracted from then on (gyro_aided),
   // e.g. a filter's estimate; zero until set.
   void set_gyro_bias(const Eigen::Vector3d& b_g) { gyro_bias_ = b_g; }
@@ -102,9 +110,6 @@ class VoRunner {
  private:
   VoRunOptions opt_;
   bitvo::Odometry vo_;
-  kernels::FrontEnd fe_;
-  fpsp::Device dev_;
-  fpsp::Image8 img_;
   VoRunResult r_;
   TimingMedian host_us_, fe_us_;
   int64_t t_first_ = 0;
