@@ -99,7 +99,9 @@ template <int N1, int N2>
 }
 }  // namespace
 
-#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
+// Not under ThreadSanitizer: the clones' ifunc resolvers run before its
+// runtime is up, and instrumented they crash at load time.
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__) && !defined(__SANITIZE_THREAD__)
 #define FPSP_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
 #else
 #define FPSP_CLONES

@@ -100,7 +100,8 @@ NoiseModel::NoiseModel(const NoiseOptions& o, int rows, int cols, int planes) : 
 }
 
 namespace {
-#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
+// Not under ThreadSanitizer (as exec_analog.cpp): instrumented ifunc resolvers crash at load time.
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__) && !defined(__SANITIZE_THREAD__)
 #define FPSP_NOISE_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
 #else
 #define FPSP_NOISE_CLONES
