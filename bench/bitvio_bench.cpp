@@ -1,10 +1,13 @@
 // Host-side benchmarks (docs/performance.md): the simulator's renderer,
 // BIT-VO per frame on recorded readouts (the emulated front end runs once,
 // in the set-up, and is not timed), the filter's IMU step and updates, and
-// the whole BIT-VIO pipeline (emulator included) on a suite sequence.
+// the whole BIT-VIO pipeline (emulator included) on a suite sequence, rendered
+// or replayed from memory, one thread or pipelined.
 #include <benchmark/benchmark.h>
 
 #include <algorithm>
+#include <optional>
+#include <string>
 #include <vector>
 
 #include "bitvo/odometry.hpp"
@@ -125,22 +128,62 @@ void BM_ekf_update_pose(benchmark::State& st) {
   }
 }
 
-// The whole pipeline on suite F: rendering, emulated front end, BIT-VO and
-// the filter. Arg 0: one thread, stage after stage; arg 1: pipelined (the
-// default: the renderer and the front end each on a thread of their own).
-// Counters: frames per second of the stages' summed host time (rendering
-// excluded), its real-time factor at 300 FPS, and frames per second of wall
-// clock with the rendering, the figure a pipelined run is for.
-void BM_vio_pipeline(benchmark::State& st) {
-  double fps = 0, rtf = 0, wall_fps = 0, wall_rtf = 0;
-  for (auto _ : st) {
+// Suite F's frames as the simulator renders them, kept in memory, so a run
+// can be timed without the renderer (a camera renders nothing).
+class ReplaySource final : public pipeline::FrameSource {
+ public:
+  ReplaySource() {
     sim::SequenceOptions so;
     so.duration_s = sim::path_from_spec("F")->duration();
     sim::Sequence seq(sim::path_from_spec("F"), so);
     pipeline::SimSource src(seq, "F");
+    camera_ = src.camera();
+    imu_ = src.imu();
+    pipeline::SourceFrame f;
+    while (src.next(f)) frames_.push_back(f);
+  }
+  void rewind() { next_ = 0; }
+  bool next(pipeline::SourceFrame& f) override {
+    if (next_ >= frames_.size()) return false;
+    f = frames_[next_++];
+    return true;
+  }
+  size_t size() const override { return frames_.size(); }
+  dataset::PinholeRadTan camera() const override { return camera_; }
+  std::string name() const override { return "F"; }
+  std::optional<pipeline::ImuInfo> imu() const override { return imu_; }
+
+ private:
+  std::vector<pipeline::SourceFrame> frames_;  // 1,745 frames, about 115 MB
+  size_t next_ = 0;
+  dataset::PinholeRadTan camera_;
+  std::optional<pipeline::ImuInfo> imu_;
+};
+
+// The whole pipeline on suite F: emulated front end, BIT-VO and the filter.
+// Args: (pipelined 0 / 1, rendered 1 / replayed from memory 0). Pipelined,
+// the source and the front end each run on a thread of their own (the
+// default of bitvio run). Counters: frames per second of the stages' summed
+// host time (the source excluded), its real-time factor at 300 FPS, and
+// frames per second of wall clock with the source, the figure a pipelined
+// run is for.
+void BM_vio_pipeline(benchmark::State& st) {
+  static ReplaySource replay;  // benchmark fixture data, built once
+  double fps = 0, rtf = 0, wall_fps = 0, wall_rtf = 0;
+  for (auto _ : st) {
     pipeline::VioRunOptions o;
     o.vo.stages.pipelined = st.range(0) == 1;
-    const pipeline::VioRunResult r = pipeline::run_vio(src, o);
+    pipeline::VioRunResult r;
+    if (st.range(1) == 1) {
+      sim::SequenceOptions so;
+      so.duration_s = sim::path_from_spec("F")->duration();
+      sim::Sequence seq(sim::path_from_spec("F"), so);
+      pipeline::SimSource src(seq, "F");
+      r = pipeline::run_vio(src, o);
+    } else {
+      replay.rewind();
+      r = pipeline::run_vio(replay, o);
+    }
     fps = static_cast<double>(r.vo.frames) / r.pipeline_s;
     rtf = r.sequence_s / r.pipeline_s;
     wall_fps = static_cast<double>(r.vo.frames) / r.wall_s;
@@ -148,7 +191,7 @@ void BM_vio_pipeline(benchmark::State& st) {
   }
   st.counters["pipeline_frames_per_s"] = fps;
   st.counters["realtime_factor_at_300fps"] = rtf;
-  st.counters["wall_frames_per_s_incl_render"] = wall_fps;
+  st.counters["wall_frames_per_s"] = wall_fps;
   st.counters["wall_realtime_factor_at_300fps"] = wall_rtf;
 }
 
@@ -157,7 +200,12 @@ void BM_vio_pipeline(benchmark::State& st) {
 BENCHMARK(BM_ekf_propagate)->Arg(0)->Arg(1);
 BENCHMARK(BM_ekf_update_relative);
 BENCHMARK(BM_ekf_update_pose);
-BENCHMARK(BM_vio_pipeline)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_vio_pipeline)
+    ->ArgNames({"pipelined", "rendered"})
+    ->ArgsProduct({{0, 1}, {1, 0}})
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(1)
+    ->UseRealTime();
 BENCHMARK(BM_render)->UseRealTime();
 BENCHMARK(BM_bitvo_sequence)->Unit(benchmark::kMillisecond)->Iterations(3);
 BENCHMARK_MAIN();
