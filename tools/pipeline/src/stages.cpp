@@ -121,11 +121,11 @@ SensorStage::SensorStage(const dataset::PinholeRadTan& camera, const kernels::Fr
 void SensorStage::sense(SourceFrame&& f, SensedFrame* out) {
   img_.rows = f.image.rows;
   img_.cols = f.image.cols;
-  img_.data.swap(f.image.data);  // the image is the front end's from here on
+  img_.data = std::move(f.image.data);  // the image is the front end's from here on
+  f.image = dataset::GreyImage{};
   const auto t0 = std::chrono::steady_clock::now();
   out->readout = fe_.process(dev_, img_, f.t_ns);
   out->frontend_us = us_since(t0);
-  f.image = dataset::GreyImage{};
   out->source = std::move(f);
 }
 
