@@ -29,6 +29,11 @@ echo "sanitize: built in $((built - start)) s"
 # BITVIO_SANITIZE).
 export ASAN_OPTIONS=${ASAN_OPTIONS:-abort_on_error=1:detect_leaks=1:check_initialization_order=1:strict_init_order=1}
 export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
+# ctest -j 2 runs two pipelined runs at once (three threads each, plus the
+# renderer's OpenMP worker) on two cores; a spinning OpenMP worker then takes
+# the core from the other run's stages. Measured: two ASan runs at once took
+# 79.6 s passive against 93.8 s with libgomp's default spin.
+export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-passive}
 # Skipped here only: three tests whose assertions are wall-clock budgets of
 # the Release build (microseconds per spline evaluation, milliseconds per
 # pose optimisation and bundle adjustment), which the sanitizers' slowdown
