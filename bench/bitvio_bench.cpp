@@ -35,13 +35,18 @@ void BM_render(benchmark::State& st) {
   st.counters["frames_per_s"] = benchmark::Counter(static_cast<double>(st.iterations()), benchmark::Counter::kIsRate);
 }
 
+// A suite trajectory's whole sequence, rendered in memory as it is read.
+sim::Sequence suite_sequence(const std::string& name) {
+  sim::SequenceOptions so;
+  so.duration_s = sim::path_from_spec(name)->duration();
+  return sim::Sequence(sim::path_from_spec(name), so);
+}
+
 // Readouts of a suite trajectory through the emulated front end (noise off).
 const std::vector<readout::SensorFrame>& recorded(const std::string& name) {
   static std::vector<readout::SensorFrame> frames;  // benchmark fixture data, built once
   if (!frames.empty()) return frames;
-  sim::SequenceOptions so;
-  so.duration_s = sim::path_from_spec(name)->duration();
-  sim::Sequence seq(sim::path_from_spec(name), so);
+  sim::Sequence seq = suite_sequence(name);
   const kernels::FrontEnd fe;
   fpsp::Device dev;
   sim::SimFrame f;
@@ -133,9 +138,7 @@ void BM_ekf_update_pose(benchmark::State& st) {
 class ReplaySource final : public pipeline::FrameSource {
  public:
   ReplaySource() {
-    sim::SequenceOptions so;
-    so.duration_s = sim::path_from_spec("F")->duration();
-    sim::Sequence seq(sim::path_from_spec("F"), so);
+    sim::Sequence seq = suite_sequence("F");
     pipeline::SimSource src(seq, "F");
     camera_ = src.camera();
     imu_ = src.imu();
@@ -175,9 +178,7 @@ void BM_vio_pipeline(benchmark::State& st) {
     o.vo.stages.pipelined = st.range(0) == 1;
     pipeline::VioRunResult r;
     if (st.range(1) == 1) {
-      sim::SequenceOptions so;
-      so.duration_s = sim::path_from_spec("F")->duration();
-      sim::Sequence seq(sim::path_from_spec("F"), so);
+      sim::Sequence seq = suite_sequence("F");
       pipeline::SimSource src(seq, "F");
       r = pipeline::run_vio(src, o);
     } else {

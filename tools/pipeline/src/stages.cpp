@@ -16,7 +16,6 @@ namespace pipeline {
 namespace {
 
 fpsp::DeviceOptions device_for(const dataset::PinholeRadTan& camera, const std::string& noise) {
-  if (noise != "off" && noise != "device") throw std::invalid_argument("SensorStage: noise must be 'off' or 'device'");
   fpsp::DeviceOptions d;
   d.rows = camera.height;
   d.cols = camera.width;
