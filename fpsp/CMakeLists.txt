@@ -18,3 +18,14 @@ add_library(scamp5_sdk
   src/sdk/scamp5_sdk.cpp)
 target_include_directories(scamp5_sdk PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include/scamp5)
 target_link_libraries(scamp5_sdk PUBLIC fpsp bitvio_options)
+
+# In the sanitizer build (make sanitize) the array's row loops are compiled
+# as in the normal build and not instrumented: GCC vectorises no loop under
+# -fsanitize, and these scalar, checked loops were 70 % of a sanitized
+# pipeline test (a sanitized `bitvio run C --duration 2`: 45 s of CPU, 13 s
+# without). Their memory accesses stay checked by the kernel_text fuzz
+# target, whose clang build instruments this file and runs random programs
+# through both executors (docs/fuzzing.md).
+if(BITVIO_SANITIZE)
+  set_source_files_properties(src/exec_analog.cpp PROPERTIES COMPILE_OPTIONS "-O3;-fno-sanitize=all")
+endif()
