@@ -18,6 +18,8 @@ if(SIM_SOURCES)
   target_include_directories(sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
   target_link_libraries(sim PUBLIC bitvio_options Eigen3::Eigen dataset eval PRIVATE OpenMP::OpenMP_CXX ${OpenCV_LIBS})
   target_include_directories(sim PRIVATE ${OpenCV_INCLUDE_DIRS})
+  # The renderer's vector path must round as its scalar loop does (render.hpp).
+  set_source_files_properties(src/sim/render.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 endif()
 
 # BIT-VO (issue 5): descriptors, matching, initialisation, tracking, mapping.

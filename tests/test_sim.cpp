@@ -4,7 +4,9 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <numbers>
 #include <opencv2/features2d.hpp>
+#include <random>
 #include <stdexcept>
 #include <vector>
 
@@ -249,4 +251,58 @@ TEST_CASE("renderer: walls, determinism, texture and speed", "[sim]") {
   }
   const double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   WARN("sim::Renderer: " << n / sec << " frames/s at 256x256");
+}
+
+// The AVX2 path (eight pixels at a time, gathers) against the plain loop,
+// bit for bit: random poses anywhere in the room, axis-aligned views (ray
+// components exactly zero), a wide-angle distorted camera whose width is not
+// a multiple of 8, and motion-blur accumulation.
+TEST_CASE("renderer: the vector path gives the scalar loop's images bit for bit", "[sim]") {
+  if (!__builtin_cpu_supports("avx2")) WARN("no AVX2 on this CPU: render() is the scalar loop itself here");
+  dataset::PinholeRadTan wide;
+  wide.width = 75;
+  wide.height = 41;
+  wide.fx = wide.fy = 30;
+  wide.cx = 37;
+  wide.cy = 20;
+  wide.k1 = -0.2;
+  wide.k2 = 0.03;
+  wide.p1 = 1e-3;
+  const sim::TextureOptions tex{5, {}, 0.5, 1.0};
+  const sim::Room room;
+  const sim::Renderer renderers[2] = {sim::Renderer(room, sim::default_camera(), tex), sim::Renderer(room, wide, tex)};
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> ux(room.x_min + 0.01, room.x_max - 0.01), uy(room.y_min + 0.01, room.y_max - 0.01),
+      uz(room.z_min + 0.01, room.z_max - 0.01);
+  std::normal_distribution<double> n01;
+  size_t differing = 0, images = 0, pixels = 0;
+  dataset::GreyImage fast, ref;
+  for (const sim::Renderer& r : renderers)
+    for (int i = 0; i < 60; ++i) {
+      const Eigen::Vector3d p(ux(rng), uy(rng), uz(rng));
+      Eigen::Quaterniond q(n01(rng), n01(rng), n01(rng), n01(rng));
+      if (i % 6 == 0) {  // 90-degree multiples about the axes: rays along the room's axes
+        const double k = std::numbers::pi / 2;
+        q = Eigen::AngleAxisd(k * (i % 4), Eigen::Vector3d::UnitZ()) * Eigen::AngleAxisd(k * (i / 6 % 4), Eigen::Vector3d::UnitX());
+      }
+      q.normalize();
+      r.render(p, q, fast);
+      r.render_reference(p, q, ref);
+      REQUIRE(fast.rows == ref.rows);
+      REQUIRE(fast.cols == ref.cols);
+      for (size_t k = 0; k < ref.data.size(); ++k) differing += fast.data[k] != ref.data[k];
+      pixels += ref.data.size();
+      ++images;
+      if (i % 10 == 0) {  // accumulation with weight 1 is the unrounded image
+        std::vector<float> acc;
+        r.accumulate(p, q, 1.0f, acc);
+        REQUIRE(acc.size() == ref.data.size());
+        size_t off = 0;
+        for (size_t k = 0; k < acc.size(); ++k)
+          off += static_cast<uint8_t>(std::clamp(acc[k] + 0.5f, 0.0f, 255.0f)) != ref.data[k];
+        CHECK(off == 0);
+      }
+    }
+  INFO(images << " images, " << pixels << " pixels");
+  CHECK(differing == 0);
 }

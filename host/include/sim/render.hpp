@@ -16,6 +16,10 @@
 // - Each pixel's ray (precomputed from the camera, distortion included, via
 //   PinholeRadTan::unproject) is intersected with the box; the nearest exit
 //   plane is the visible wall. Rows run in parallel with OpenMP.
+// - On CPUs with AVX2 eight pixels are shaded at a time (texels fetched by
+//   gathers). That path does the scalar loop's float operations in the same
+//   order, without fused multiply-adds, so its images are the same bit for
+//   bit; render_reference() is the scalar loop, for tests.
 #pragma once
 
 #include <Eigen/Core>
@@ -65,6 +69,8 @@ class Renderer {
   dataset::GreyImage render(const eval::Pose& T_w_c) const { return render(T_w_c.p_w_b, T_w_c.q_w_b); }
   // Into an existing image (resized if needed; no allocation when already sized).
   void render(const Eigen::Vector3d& p_w_c, const Eigen::Quaterniond& q_w_c, dataset::GreyImage& out) const;
+  // The same image from the plain per-pixel loop, whatever the CPU.
+  void render_reference(const Eigen::Vector3d& p_w_c, const Eigen::Quaterniond& q_w_c, dataset::GreyImage& out) const;
 
   // Adds weight * intensity (0..255, unclamped, unrounded) of the view from
   // T_w_c to acc (resized to width * height and zeroed if its size differs):
@@ -81,14 +87,15 @@ class Renderer {
 
  private:
   template <class Store>
-  void shade(const Eigen::Vector3d& p_w_c, const Eigen::Quaterniond& q_w_c, Store store) const;
+  void shade(const Eigen::Vector3d& p_w_c, const Eigen::Quaterniond& q_w_c, bool vector_path, Store store) const;
   struct Texture {
     int w = 0, h = 0;
-    std::vector<float> v;  // grey 0..255, row-major (rows along the wall's second coordinate)
+    size_t offset = 0;  // of texel (0, 0) in texels_; row-major, rows along the wall's second coordinate
   };
   Room room_;
   dataset::PinholeRadTan cam_;
-  std::vector<float> rays_;  // 3 floats per pixel, camera frame, z = 1
+  std::vector<float> ray_x_, ray_y_;  // per pixel, camera frame, the ray (x, y, 1)
+  std::vector<float> texels_;         // grey 0..255, the six walls one after the other
   std::array<Texture, 6> tex_;
 };
 
