@@ -21,14 +21,20 @@
 
 namespace {
 
+// Arg: 1 render() (the vector path where the CPU has AVX2), 0 the plain
+// per-pixel loop (render_reference), for comparison.
 void BM_render(benchmark::State& st) {
+  const bool vector_path = st.range(0) != 0;
   const sim::Renderer r;
   const auto path = sim::path_from_spec("A");
   dataset::GreyImage img;
   double t = 0;
   for (auto _ : st) {
     const eval::Pose c = sim::camera_pose(path->at(t).pose());
-    r.render(c.p_w_b, c.q_w_b, img);
+    if (vector_path)
+      r.render(c.p_w_b, c.q_w_b, img);
+    else
+      r.render_reference(c.p_w_b, c.q_w_b, img);
     benchmark::DoNotOptimize(img.data.data());
     t = t + 1.0 / 300 > path->duration() ? 0 : t + 1.0 / 300;
   }
@@ -207,6 +213,6 @@ BENCHMARK(BM_vio_pipeline)
     ->Unit(benchmark::kMillisecond)
     ->Iterations(1)
     ->UseRealTime();
-BENCHMARK(BM_render)->UseRealTime();
+BENCHMARK(BM_render)->ArgName("vector")->Arg(0)->Arg(1)->UseRealTime();
 BENCHMARK(BM_bitvo_sequence)->Unit(benchmark::kMillisecond)->Iterations(3);
 BENCHMARK_MAIN();
