@@ -236,9 +236,8 @@ float shade_pixel(const ShadeSetup& k, size_t idx) {
 
 #if defined(__GNUC__) && defined(__x86_64__)
 #define SIM_HAVE_AVX2_PATH 1
-// Pixels [idx, idx + 8) as shade_pixel computes them. target("avx2") leaves
-// FMA off, so no multiply-add is fused (the file is also built with
-// -ffp-contract=off); min/max give std::clamp's result as no value is NaN.
+// target("avx2") leaves FMA off, so no multiply-add is fused (the file is
+// also built with -ffp-contract=off).
 #define SIM_AVX2 __attribute__((target("avx2")))
 // yes where `when` is set, no elsewhere.
 SIM_AVX2 inline __m256 pick(__m256 when, float yes, float no) {
@@ -252,6 +251,8 @@ SIM_AVX2 inline __m256i per_wall(const int32_t* v, __m256i wall) {
   return _mm256_permutevar8x32_epi32(_mm256_setr_epi32(v[0], v[1], v[2], v[3], v[4], v[5], 0, 0), wall);
 }
 
+// Pixels [idx, idx + 8) as shade_pixel computes them; min/max give
+// std::clamp's result as no value is NaN.
 SIM_AVX2 void shade8_avx2(const ShadeSetup& k, size_t idx, float* g) {
   const __m256 rx = _mm256_loadu_ps(k.ray_x + idx), ry = _mm256_loadu_ps(k.ray_y + idx);
   __m256 d[3];
