@@ -524,14 +524,7 @@ void Device::flag_changed() {
 void Device::ensure_flag_mask() {
   if (!flag_mask_stale_) return;
   const uint64_t* fl = bits(Reg::FLAG);
-  for (int r = 0; r < o_.rows; ++r) {
-    int32_t* m = flag_mask_.data() + at(r, 0);
-    for (int w = 0; w < wpr_; ++w) {
-      const uint64_t word = fl[r * wpr_ + w];
-      const int n = std::min(64, o_.cols - w * 64);
-      for (int i = 0; i < n; ++i) m[w * 64 + i] = -static_cast<int32_t>((word >> i) & 1);
-    }
-  }
+  for (int r = 0; r < o_.rows; ++r) detail::expand_bits(fl + r * wpr_, o_.cols, flag_mask_.data() + at(r, 0));
   flag_mask_stale_ = false;
 }
 
@@ -563,29 +556,10 @@ void Device::exec_digital(const Icw& icw) {
   // R12 (masked by R0) are written in place.
   uint64_t* out = dreg_out == Reg::R12 ? scratch2_.data() : bits(dreg_out);
   const bool invert = op == Op::NOR || op == Op::NOT;
-  switch (icw.nsrc) {
-    case 1:
-      for (size_t i = 0; i < n; ++i) out[i] = s[0][i];
-      break;
-    case 2:
-      for (size_t i = 0; i < n; ++i) out[i] = s[0][i] | s[1][i];
-      break;
-    case 3:
-      for (size_t i = 0; i < n; ++i) out[i] = s[0][i] | s[1][i] | s[2][i];
-      break;
-    default:
-      for (size_t i = 0; i < n; ++i) out[i] = s[0][i] | s[1][i] | s[2][i] | s[3][i];
-      break;
-  }
-  if (invert) {
-    if (wpr_ == 1) {
-      for (size_t i = 0; i < n; ++i) out[i] = ~out[i] & last_mask_;
-    } else {
-      for (size_t i = 0; i < n; ++i) out[i] = ~out[i];
-      if (last_mask_ != ~uint64_t{0})
-        for (int r = 0; r < o_.rows; ++r) out[r * wpr_ + wpr_ - 1] &= last_mask_;
-    }
-  }
+  detail::or_words(out, s, icw.nsrc, n, invert);
+  // The complement sets the bits past the last column of each row.
+  if (invert && last_mask_ != ~uint64_t{0})
+    for (int r = 0; r < o_.rows; ++r) out[r * wpr_ + wpr_ - 1] &= last_mask_;
   if (dreg_out == Reg::R12) write_dreg(Reg::R12, out);
   if (op == Op::WHERE) flag_changed();
 }

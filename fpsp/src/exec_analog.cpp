@@ -259,6 +259,55 @@ void where_row(const float* const* src, int nsrc, int n, uint64_t* out) {
   }
 }
 
+namespace {
+void expand_bits_base(const uint64_t* words, int n, int32_t* out) {
+  for (int c = 0; c < n; ++c) out[c] = -static_cast<int32_t>((words[c / 64] >> (c % 64)) & 1);
+}
+#if defined(__GNUC__) && defined(__x86_64__)
+__attribute__((target("avx512f"))) void expand_bits_avx512(const uint64_t* words, int n, int32_t* out) {
+  const __m512i ones = _mm512_set1_epi32(-1);
+  int c = 0;
+  for (; c + 16 <= n; c += 16) {
+    const auto m = static_cast<__mmask16>(words[c / 64] >> (c % 64));
+    _mm512_storeu_si512(out + c, _mm512_maskz_mov_epi32(m, ones));
+  }
+  for (; c < n; ++c) out[c] = -static_cast<int32_t>((words[c / 64] >> (c % 64)) & 1);
+}
+#endif
+}  // namespace
+
+void expand_bits(const uint64_t* words, int n, int32_t* out) {
+#if defined(__GNUC__) && defined(__x86_64__)
+  static const bool avx512 = __builtin_cpu_supports("avx512f");
+  if (avx512) return expand_bits_avx512(words, n, out);
+#endif
+  expand_bits_base(words, n, out);
+}
+
+namespace {
+template <int N>
+[[gnu::always_inline]] inline void or_words_n(uint64_t* out, const uint64_t* const* s, size_t n, uint64_t flip) {
+  for (size_t i = 0; i < n; ++i) {
+    uint64_t v = s[0][i];
+    if constexpr (N > 1) v |= s[1][i];
+    if constexpr (N > 2) v |= s[2][i];
+    if constexpr (N > 3) v |= s[3][i];
+    out[i] = v ^ flip;
+  }
+}
+}  // namespace
+
+FPSP_CLONES
+void or_words(uint64_t* out, const uint64_t* const* s, int nsrc, size_t n, bool invert) {
+  const uint64_t flip = invert ? ~uint64_t{0} : 0;
+  switch (nsrc) {
+    case 1: or_words_n<1>(out, s, n, flip); break;
+    case 2: or_words_n<2>(out, s, n, flip); break;
+    case 3: or_words_n<3>(out, s, n, flip); break;
+    default: or_words_n<4>(out, s, n, flip); break;
+  }
+}
+
 FPSP_CLONES
 void add_floor(float* c, const float* a, const float* b, int n) {
   float* __restrict cc = c;

@@ -1,4 +1,4 @@
-// Hot loops of the analog executor, compiled for several instruction sets
+// Hot loops of the executor (analog transfers, where, digital OR), compiled for several instruction sets
 // and picked at load time (GCC target_clones), so that a default build runs
 // at the speed the machine allows.
 //
@@ -9,6 +9,7 @@
 // are already offset for neighbour reads.
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 
 namespace fpsp::detail {
@@ -37,6 +38,14 @@ void scaled_sum_row(float* out, const float* const* src, int nsrc, int cols, flo
 
 // where() for one row of n PEs: bit c of out[c / 64] := sum_j src[j][c] > 0.
 void where_row(const float* const* src, int nsrc, int n, uint64_t* out);
+
+// Digital planes (bit-packed, 64 PEs a word): out[i] := OR_j s[j][i], or its
+// complement with `invert`, over n words. out may be one of the sources.
+void or_words(uint64_t* out, const uint64_t* const* s, int nsrc, std::size_t n, bool invert);
+
+// One row of n PEs from bits to lane masks: out[c] := -(bit c of words), so
+// 0 or all ones (the analog executor's FLAG mask).
+void expand_bits(const uint64_t* words, int n, int32_t* out);
 
 // The float floor of the benchmark, compiled with the same clones: c := a + b.
 void add_floor(float* c, const float* a, const float* b, int n);
