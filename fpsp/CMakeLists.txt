@@ -21,7 +21,7 @@ target_link_libraries(scamp5_sdk PUBLIC fpsp bitvio_options)
 
 # In the sanitizer build (make sanitize) the array's row loops are compiled
 # as in the normal build and not instrumented: GCC vectorises no loop under
-# -fsanitize, and these scalar, checked loops were 70 % of a sanitized
+# -fsanitize, and these scalar, checked loops were 71 % of a sanitized
 # pipeline test (a sanitized `bitvio run C --duration 2`: 45 s of CPU, 13 s
 # without). Their memory accesses stay checked by the kernel_text fuzz
 # target, whose clang build instruments this file and runs random programs

@@ -1,6 +1,7 @@
-// Hot loops of the executor (analog transfers, where, digital OR), compiled for several instruction sets
-// and picked at load time (GCC target_clones), so that a default build runs
-// at the speed the machine allows.
+// Hot loops of the executor (analog transfers, where, the digital OR),
+// compiled for several instruction sets and picked at load time (GCC
+// target_clones or a CPU check), so that a default build runs at the speed
+// the machine allows.
 //
 // All planes are padded: a zero row above and below, kPadLeft zeros left of
 // each row and at least one right of it; the stride is a multiple of 16
