@@ -255,8 +255,9 @@ TEST_CASE("renderer: walls, determinism, texture and speed", "[sim]") {
 
 // The AVX2 path (eight pixels at a time, gathers) against the plain loop,
 // bit for bit: random poses anywhere in the room, axis-aligned views (ray
-// components exactly zero), a wide-angle distorted camera whose width is not
-// a multiple of 8, and motion-blur accumulation.
+// components below 1e-12 on the wide camera's centre column, so an axis is
+// skipped), a wide-angle distorted camera whose width is not a multiple of 8,
+// and motion-blur accumulation.
 TEST_CASE("renderer: the vector path gives the scalar loop's images bit for bit", "[sim]") {
   if (!__builtin_cpu_supports("avx2")) WARN("no AVX2 on this CPU: render() is the scalar loop itself here");
   dataset::PinholeRadTan wide;

@@ -260,8 +260,9 @@ void where_row(const float* const* src, int nsrc, int n, uint64_t* out) {
 }
 
 namespace {
-void expand_bits_base(const uint64_t* words, int n, int32_t* out) {
-  for (int c = 0; c < n; ++c) out[c] = -static_cast<int32_t>((words[c / 64] >> (c % 64)) & 1);
+// PEs [c0, n) of the row.
+void expand_bits_base(const uint64_t* words, int c0, int n, int32_t* out) {
+  for (int c = c0; c < n; ++c) out[c] = -static_cast<int32_t>((words[c / 64] >> (c % 64)) & 1);
 }
 #if defined(__GNUC__) && defined(__x86_64__)
 __attribute__((target("avx512f"))) void expand_bits_avx512(const uint64_t* words, int n, int32_t* out) {
@@ -271,7 +272,7 @@ __attribute__((target("avx512f"))) void expand_bits_avx512(const uint64_t* words
     const auto m = static_cast<__mmask16>(words[c / 64] >> (c % 64));
     _mm512_storeu_si512(out + c, _mm512_maskz_mov_epi32(m, ones));
   }
-  for (; c < n; ++c) out[c] = -static_cast<int32_t>((words[c / 64] >> (c % 64)) & 1);
+  expand_bits_base(words, c, n, out);
 }
 #endif
 }  // namespace
@@ -281,7 +282,7 @@ void expand_bits(const uint64_t* words, int n, int32_t* out) {
   static const bool avx512 = __builtin_cpu_supports("avx512f");
   if (avx512) return expand_bits_avx512(words, n, out);
 #endif
-  expand_bits_base(words, n, out);
+  expand_bits_base(words, 0, n, out);
 }
 
 namespace {

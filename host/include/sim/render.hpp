@@ -86,6 +86,8 @@ class Renderer {
   const Room& room() const { return room_; }
 
  private:
+  void render_into(const Eigen::Vector3d& p_w_c, const Eigen::Quaterniond& q_w_c, bool vector_path,
+                   dataset::GreyImage& out) const;
   template <class Store>
   void shade(const Eigen::Vector3d& p_w_c, const Eigen::Quaterniond& q_w_c, bool vector_path, Store store) const;
   struct Texture {

@@ -309,19 +309,20 @@ bool cpu_has_avx2() {
 }  // namespace
 
 void Renderer::render(const Eigen::Vector3d& p_w_c, const Eigen::Quaterniond& q_w_c, dataset::GreyImage& out) const {
-  out.rows = cam_.height;
-  out.cols = cam_.width;
-  out.data.resize(static_cast<size_t>(cam_.width) * static_cast<size_t>(cam_.height));
-  uint8_t* dst = out.data.data();
-  shade(p_w_c, q_w_c, cpu_has_avx2(), [dst](size_t idx, float g) { dst[idx] = to_grey(g); });
+  render_into(p_w_c, q_w_c, cpu_has_avx2(), out);
 }
 
 void Renderer::render_reference(const Eigen::Vector3d& p_w_c, const Eigen::Quaterniond& q_w_c, dataset::GreyImage& out) const {
+  render_into(p_w_c, q_w_c, false, out);
+}
+
+void Renderer::render_into(const Eigen::Vector3d& p_w_c, const Eigen::Quaterniond& q_w_c, bool vector_path,
+                           dataset::GreyImage& out) const {
   out.rows = cam_.height;
   out.cols = cam_.width;
   out.data.resize(static_cast<size_t>(cam_.width) * static_cast<size_t>(cam_.height));
   uint8_t* dst = out.data.data();
-  shade(p_w_c, q_w_c, false, [dst](size_t idx, float g) { dst[idx] = to_grey(g); });
+  shade(p_w_c, q_w_c, vector_path, [dst](size_t idx, float g) { dst[idx] = to_grey(g); });
 }
 
 void Renderer::accumulate(const Eigen::Vector3d& p_w_c, const Eigen::Quaterniond& q_w_c, float weight,
