@@ -1,5 +1,6 @@
 // Host-side benchmarks (docs/performance.md): the simulator's renderer,
-// BIT-VO per frame on recorded readouts (the emulated front end runs once,
+// BIT-VO's local bundle adjustment (native and Ceres), BIT-VO per frame on
+// recorded readouts (the emulated front end runs once,
 // in the set-up, and is not timed), the filter's IMU step and updates, and
 // the whole BIT-VIO pipeline (emulator included) on a suite sequence, rendered
 // or replayed from memory, one thread or pipelined.
@@ -7,9 +8,11 @@
 
 #include <algorithm>
 #include <optional>
+#include <random>
 #include <string>
 #include <vector>
 
+#include "bitvo/bundle_adjust.hpp"
 #include "bitvo/odometry.hpp"
 #include "fusion/ekf.hpp"
 #include "fusion/relative.hpp"
@@ -64,6 +67,60 @@ const std::vector<readout::SensorFrame>& recorded(const std::string& name) {
     frames.push_back(fe.process(dev, img, f.t_ns));
   }
   return frames;
+}
+
+// A local-BA problem of BIT-VO's size (ba_window 12, up to 2,000 points):
+// 12 keyframes 10 cm apart, 1,500 points at 2 to 6 m, each seen by 3 to 8
+// consecutive keyframes with 1 px noise (7,327 observations), 2 % gross
+// outliers; the two oldest keyframes fixed, the others 1 deg / 2 cm off and
+// the points 5 cm off, BIT-VO's 5 iterations. Arg: 0 the native solver,
+// 1 Ceres' DENSE_SCHUR.
+void BM_bundle_adjust(benchmark::State& st) {
+  std::mt19937_64 rng(5);
+  std::normal_distribution<double> n(0.0, 1.0);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  const double fx = 257.27, fy = 258.0;
+  std::vector<bitvo::BAKeyframe> kfs(12);
+  for (size_t k = 0; k < kfs.size(); ++k) {
+    kfs[k].T_v_c.p = Eigen::Vector3d(0.1 * static_cast<double>(k), 0.02 * std::sin(static_cast<double>(k)), 0.0);
+    kfs[k].T_v_c.q = bitvo::exp_so3(Eigen::Vector3d(0.0, 0.01 * static_cast<double>(k), 0.0));
+    kfs[k].fixed = k < 2;
+  }
+  std::vector<bitvo::BAPoint> pts;
+  std::vector<bitvo::BAObservation> obs;
+  while (pts.size() < 1500) {
+    const int first = static_cast<int>(u(rng) * 10), len = 3 + static_cast<int>(u(rng) * 6);
+    const Eigen::Vector3d p_c(4.0 * (u(rng) - 0.5), 4.0 * (u(rng) - 0.5), 2.0 + 4.0 * u(rng));
+    const Eigen::Vector3d p_v = kfs[static_cast<size_t>(first)].T_v_c * p_c;
+    const int point = static_cast<int>(pts.size());
+    for (int k = first; k < std::min(12, first + len); ++k) {
+      const Eigen::Vector3d x = kfs[static_cast<size_t>(k)].T_v_c.inverse() * p_v;
+      Eigen::Vector2d xn(x.x() / x.z() + n(rng) / fx, x.y() / x.z() + n(rng) / fy);
+      if (u(rng) < 0.02) xn += Eigen::Vector2d(15.0 / fx, -10.0 / fy);
+      obs.push_back({k, point, xn});
+    }
+    pts.push_back({p_v, false});
+  }
+  for (auto& kf : kfs)
+    if (!kf.fixed) {
+      kf.T_v_c.p += 0.02 * Eigen::Vector3d(n(rng), n(rng), n(rng));
+      kf.T_v_c.q = kf.T_v_c.q * bitvo::exp_so3(0.0175 * Eigen::Vector3d(n(rng), n(rng), n(rng)));
+    }
+  for (auto& p : pts) p.p_v += 0.05 * Eigen::Vector3d(n(rng), n(rng), n(rng));
+  bitvo::BAOptions o;
+  o.max_iterations = 5;
+  o.max_time_s = 10;
+  o.linear_solver = st.range(0) == 0 ? bitvo::BALinearSolver::Native : bitvo::BALinearSolver::DenseSchur;
+  double final_cost = 0;
+  for (auto _ : st) {
+    auto k = kfs;
+    auto p = pts;
+    const bitvo::BAResult r = bitvo::bundle_adjust(k, p, obs, o);
+    final_cost = r.final_cost;
+    benchmark::DoNotOptimize(p.data());
+  }
+  st.counters["observations"] = static_cast<double>(obs.size());
+  st.counters["final_cost"] = final_cost;
 }
 
 // One iteration = the whole sequence C (1201 frames) through a fresh Odometry.
@@ -215,4 +272,5 @@ BENCHMARK(BM_vio_pipeline)
     ->UseRealTime();
 BENCHMARK(BM_render)->ArgName("vector")->Arg(0)->Arg(1)->UseRealTime();
 BENCHMARK(BM_bitvo_sequence)->Unit(benchmark::kMillisecond)->Iterations(3);
+BENCHMARK(BM_bundle_adjust)->ArgName("ceres")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
 BENCHMARK_MAIN();

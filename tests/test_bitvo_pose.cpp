@@ -947,7 +947,7 @@ TEST_CASE("bundle adjustment: noise-free perturbed scene converges to the truth"
   o.max_time_s = 10.0;
   o.function_tolerance = 1e-16;
   o.parameter_tolerance = 1e-14;
-  for (auto solver : {bitvo::BALinearSolver::DenseSchur, bitvo::BALinearSolver::SparseSchur}) {
+  for (auto solver : {bitvo::BALinearSolver::Native, bitvo::BALinearSolver::DenseSchur, bitvo::BALinearSolver::SparseSchur}) {
     BAScene s = truth;
     perturb_scene(s, rng);
     const SceneError e0 = scene_error(s, truth);
@@ -1023,7 +1023,7 @@ TEST_CASE("bundle adjustment: with noise the cost drops, errors shrink, outliers
   }
   REQUIRE(flagged_bad == n_bad);
   REQUIRE(flagged_good < 0.1 * (bad.size() - n_bad));
-  WARN("bundle_adjust 5 kf x 200 points (1000 obs): " << ms << " ms, Ceres " << 1e3 * res.time_s << " ms, "
+  WARN("bundle_adjust 5 kf x 200 points (1000 obs): " << ms << " ms, solver " << 1e3 * res.time_s << " ms, "
                                                       << res.iterations << " iterations, cost " << res.initial_cost
                                                       << " -> " << res.final_cost);
 }
@@ -1031,7 +1031,7 @@ TEST_CASE("bundle adjustment: with noise the cost drops, errors shrink, outliers
 TEST_CASE("bundle adjustment: time for 5 keyframes x 200 points, and the time budget", "[bitvo][pose]") {
   std::mt19937_64 rng(55);
   const BAScene truth = make_ba_scene(rng, 1.0);
-  for (auto solver : {bitvo::BALinearSolver::DenseSchur, bitvo::BALinearSolver::SparseSchur}) {
+  for (auto solver : {bitvo::BALinearSolver::Native, bitvo::BALinearSolver::DenseSchur, bitvo::BALinearSolver::SparseSchur}) {
     bitvo::BAOptions o;
     o.linear_solver = solver;
     o.max_time_s = 1.0;  // measure the iterations, not the budget
@@ -1052,8 +1052,10 @@ TEST_CASE("bundle adjustment: time for 5 keyframes x 200 points, and the time bu
     }
     std::sort(cpu.begin(), cpu.end());
     std::sort(per_it.begin(), per_it.end());
-    WARN("bundle_adjust 5 kf x 200 points, " << (solver == bitvo::BALinearSolver::DenseSchur ? "DENSE" : "SPARSE")
-                                             << "_SCHUR: median " << cpu[reps / 2] << " ms CPU, "
+    const char* name = solver == bitvo::BALinearSolver::Native       ? "native"
+                       : solver == bitvo::BALinearSolver::DenseSchur ? "DENSE_SCHUR"
+                                                                     : "SPARSE_SCHUR";
+    WARN("bundle_adjust 5 kf x 200 points, " << name << ": median " << cpu[reps / 2] << " ms CPU, "
                                              << double(its) / reps << " iterations (" << per_it[reps / 2]
                                              << " ms each), converged " << ok << "/" << reps);
     REQUIRE(cpu[reps / 2] < 40.0);  // loose: a few ms expected
@@ -1069,6 +1071,69 @@ TEST_CASE("bundle adjustment: time for 5 keyframes x 200 points, and the time bu
   REQUIRE(res.iterations < 100);
   REQUIRE(res.final_cost <= res.initial_cost);
   for (const auto& kf : s.kfs) REQUIRE(kf.T_v_c.q.coeffs().allFinite());
+}
+
+TEST_CASE("bundle adjustment: the native solver takes Ceres' steps", "[bitvo][pose]") {
+  // Same problem, same start, the same budget of iterations: the native
+  // Levenberg-Marquardt takes Ceres' DENSE_SCHUR steps (same tangent, scaling,
+  // damping and trust-region rules), so both agree to rounding after every
+  // iteration. Huber is active (outliers),
+  // three points are fixed, one point is seen by the fixed keyframes only.
+  std::mt19937_64 rng(77);
+  BAScene truth = make_ba_scene(rng, 1.0);
+  for (size_t j = 5; j < truth.obs.size(); j += 37) truth.obs[j].xn += Eigen::Vector2d(12.0 / kFx, 9.0 / kFy);
+  for (int i = 0; i < 3; ++i) truth.pts[static_cast<size_t>(i)].fixed = true;
+  truth.pts.push_back({truth.kfs[0].T_v_c * Eigen::Vector3d(0.2, -0.1, 3.0), false});
+  for (int k = 0; k < 2; ++k)
+    truth.obs.push_back({k, 200, project_xn(truth.kfs[static_cast<size_t>(k)].T_v_c, truth.pts[200].p_v)});
+  // A point at 100 m that starts at 1.5 m on the same ray of keyframe 0: as it
+  // recedes its Jacobian shrinks, so its scaled 3x3 block becomes positive
+  // definite with a tiny determinant.
+  const Eigen::Vector3d far_c(0.5, 0.3, 100.0);
+  truth.pts.push_back({truth.kfs[0].T_v_c * far_c, false});
+  for (int k = 0; k < 5; ++k)
+    truth.obs.push_back({k, 201, project_xn(truth.kfs[static_cast<size_t>(k)].T_v_c, truth.pts[201].p_v)});
+  BAScene start = truth;
+  perturb_scene(start, rng, 1.5 * M_PI / 180.0, 0.05, 0.1);
+  for (int i = 0; i < 3; ++i) start.pts[static_cast<size_t>(i)] = truth.pts[static_cast<size_t>(i)];
+  start.pts[201].p_v = truth.kfs[0].T_v_c * (far_c * (1.5 / 100.0));
+  // Budgets of 1 to 10 iterations stop both on the budget; 100 lets both
+  // converge, where the far point's ill-conditioned depth may move the last
+  // tolerance test by an iteration and the result by more than rounding.
+  for (int iters : {1, 2, 3, 5, 10, 100}) {
+    const bool to_convergence = iters == 100;
+    bitvo::BAOptions o;
+    o.max_iterations = iters;
+    o.max_time_s = 30;
+    o.function_tolerance = 1e-15;
+    o.parameter_tolerance = 1e-14;
+    BAScene a = start, b = start;
+    o.linear_solver = bitvo::BALinearSolver::Native;
+    const bitvo::BAResult ra = bitvo::bundle_adjust(a.kfs, a.pts, a.obs, o);
+    o.linear_solver = bitvo::BALinearSolver::DenseSchur;
+    const bitvo::BAResult rb = bitvo::bundle_adjust(b.kfs, b.pts, b.obs, o);
+    const SceneError moved = scene_error(b, start), apart = scene_error(a, b);
+    INFO(iters << " iterations: native " << ra.iterations << ", cost " << ra.initial_cost << " -> " << ra.final_cost
+               << "; Ceres " << rb.iterations << ", cost " << rb.initial_cost << " -> " << rb.final_cost
+               << "; apart p " << apart.pose_p << " theta " << apart.pose_theta << " points " << apart.point
+               << " (Ceres moved p " << moved.pose_p << " theta " << moved.pose_theta << " points " << moved.point
+               << ")");
+    REQUIRE(ra.status == (to_convergence ? bitvo::BAStatus::Ok : bitvo::BAStatus::BudgetReached));
+    REQUIRE(rb.status == ra.status);
+    REQUIRE(std::abs(ra.iterations - rb.iterations) <= (to_convergence ? 2 : 0));
+    REQUIRE(ra.used_observations == rb.used_observations);
+    REQUIRE(std::abs(ra.initial_cost - rb.initial_cost) <= 1e-12 * rb.initial_cost);
+    REQUIRE(std::abs(ra.final_cost - rb.final_cost) <= 1e-9 * rb.final_cost);
+    REQUIRE(ra.final_cost < 0.2 * ra.initial_cost);
+    const double tol = to_convergence ? 1e-6 : 1e-9;
+    REQUIRE(apart.pose_p <= tol * moved.pose_p);
+    REQUIRE(apart.pose_theta <= tol * moved.pose_theta);
+    REQUIRE(apart.point <= tol * moved.point);
+    REQUIRE(ra.outliers == rb.outliers);
+    // Fixed blocks stay bit for bit.
+    for (int i = 0; i < 3; ++i) REQUIRE(a.pts[static_cast<size_t>(i)].p_v == start.pts[static_cast<size_t>(i)].p_v);
+    REQUIRE(a.kfs[0].T_v_c.p == start.kfs[0].T_v_c.p);
+  }
 }
 
 TEST_CASE("bundle adjustment: bad input gives a status and changes nothing", "[bitvo][pose]") {

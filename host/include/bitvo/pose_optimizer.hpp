@@ -93,6 +93,14 @@ bool reprojection_residual(const SE3& T_v_c, const Eigen::Vector3d& p_v, const E
                            Eigen::Matrix<double, 2, 6>* J_pose = nullptr,
                            Eigen::Matrix<double, 2, 3>* J_point = nullptr);
 
+// The same with Rt = R_v_c^T given, for loops over many points of one pose
+// (the covariance, bundle_adjust's own solver); Rt and p_v_c are the caller's
+// to check.
+bool reprojection_residual_rt(const Eigen::Matrix3d& Rt, const Eigen::Vector3d& p_v_c, const Eigen::Vector3d& p_v,
+                              const Eigen::Vector2d& xn, double fx, double fy, double min_depth, Eigen::Vector2d* r,
+                              Eigen::Matrix<double, 2, 6>* J_pose = nullptr,
+                              Eigen::Matrix<double, 2, 3>* J_point = nullptr);
+
 // The covariance (J^T J)^-1 of [dp; dtheta] at T_v_c from the observations
 // flagged in `use` (all when empty), residuals whitened by sigma_px. Returns
 // false (cov zero) if fewer than 3 are usable or J^T J is not positive definite.

@@ -124,12 +124,9 @@ bool whitened_reprojection(const double* q, const double* p_v_c, const double* p
   return project_point(PoseTerms(q, p_v_c), p_v, xn, fx_w, fy_w, min_depth, r, J_q, J_p, J_point);
 }
 
-namespace {
-
-// reprojection_residual with R^T precomputed (the covariance loops over points).
-bool residual_px(const Eigen::Matrix3d& Rt, const Eigen::Vector3d& p_v_c, const Eigen::Vector3d& p_v,
-                 const Eigen::Vector2d& xn, double fx, double fy, double min_depth, Eigen::Vector2d* r,
-                 Eigen::Matrix<double, 2, 6>* J_pose, Eigen::Matrix<double, 2, 3>* J_point) {
+bool reprojection_residual_rt(const Eigen::Matrix3d& Rt, const Eigen::Vector3d& p_v_c, const Eigen::Vector3d& p_v,
+                              const Eigen::Vector2d& xn, double fx, double fy, double min_depth, Eigen::Vector2d* r,
+                              Eigen::Matrix<double, 2, 6>* J_pose, Eigen::Matrix<double, 2, 3>* J_point) {
   if (!p_v.allFinite() || !xn.allFinite()) return false;
   const Eigen::Vector3d X = Rt * (p_v - p_v_c);
   if (!(X.z() > min_depth)) return false;
@@ -149,14 +146,12 @@ bool residual_px(const Eigen::Matrix3d& Rt, const Eigen::Vector3d& p_v_c, const 
   return true;
 }
 
-}  // namespace
-
 bool reprojection_residual(const SE3& T_v_c, const Eigen::Vector3d& p_v, const Eigen::Vector2d& xn, double fx,
                            double fy, double min_depth, Eigen::Vector2d* r, Eigen::Matrix<double, 2, 6>* J_pose,
                            Eigen::Matrix<double, 2, 3>* J_point) {
   if (!finite_se3(T_v_c) || !std::isfinite(fx) || !std::isfinite(fy) || !(T_v_c.q.norm() > 0)) return false;
   const Eigen::Matrix3d Rt = T_v_c.q.normalized().toRotationMatrix().transpose();
-  return residual_px(Rt, T_v_c.p, p_v, xn, fx, fy, min_depth, r, J_pose, J_point);
+  return reprojection_residual_rt(Rt, T_v_c.p, p_v, xn, fx, fy, min_depth, r, J_pose, J_point);
 }
 
 bool pose_covariance(const std::vector<Eigen::Vector3d>& p_v, const std::vector<Eigen::Vector2d>& xn,
@@ -173,7 +168,7 @@ bool pose_covariance(const std::vector<Eigen::Vector3d>& p_v, const std::vector<
   std::vector<double> depth;
   for (size_t i = 0; i < p_v.size(); ++i) {
     if (!use.empty() && !use[i]) continue;
-    if (!residual_px(Rt, T_v_c.p, p_v[i], xn[i], fx, fy, min_depth, nullptr, &J, nullptr)) continue;
+    if (!reprojection_residual_rt(Rt, T_v_c.p, p_v[i], xn[i], fx, fy, min_depth, nullptr, &J, nullptr)) continue;
     H.noalias() += J.transpose() * J;
     depth.push_back((Rt * (p_v[i] - T_v_c.p)).z());
     ++n;
@@ -465,7 +460,7 @@ PoseResult optimize_pose(const std::vector<Eigen::Vector3d>& p_v, const std::vec
     if (!flags[k]) continue;
     res.inlier[idx[k]] = 1;
     Eigen::Vector2d r;
-    if (residual_px(Rt, res.T_v_c.p, p_v[idx[k]], xn[idx[k]], o.fx, o.fy, o.min_depth, &r, nullptr, nullptr))
+    if (reprojection_residual_rt(Rt, res.T_v_c.p, p_v[idx[k]], xn[idx[k]], o.fx, o.fy, o.min_depth, &r, nullptr, nullptr))
       sum_r2 += r.squaredNorm();
   }
   res.rms_px = count > 0 ? std::sqrt(sum_r2 / count) : 0.0;
