@@ -42,7 +42,7 @@ struct BAObservation {
 enum class BALinearSolver {
   Native,       // this library's Levenberg-Marquardt taking DenseSchur's steps (same tangent, scaling, damping
                 // and trust-region rules), points eliminated, dense Cholesky of the reduced camera system;
-                // 3 to 4x faster than Ceres on local-BA problems (no per-residual-block bookkeeping)
+                // about 3x faster than Ceres on BIT-VO's local-BA problems (no per-residual-block bookkeeping)
   DenseSchur,   // Ceres DENSE_SCHUR: points eliminated, dense reduced camera system
   SparseSchur,  // Ceres SPARSE_SCHUR: the same with a sparse factorisation (SuiteSparse, Eigen or CXSparse, first available)
 };

@@ -1,8 +1,9 @@
 // Local bundle adjustment of BIT-VO (bitvo/bundle_adjust.hpp).
 //
 // Conventions: the header and bitvo/types.hpp. Quaternion arrays are (x, y, z, w);
-// the residual and its Jacobians are whitened_reprojection (pose_optimizer.cpp),
-// shared with the tracker so both optimise exactly the same cost.
+// the residual and its Jacobians are whitened_reprojection (Ceres' cost) and
+// reprojection_residual_rt (the native solver), both in pose_optimizer.cpp and
+// shared with the tracker, so every path optimises exactly the same cost.
 #include "bitvo/bundle_adjust.hpp"
 
 #include <ceres/loss_function.h>
@@ -256,7 +257,13 @@ SolveOutcome solve_native(const Selection& sel, std::vector<KfParams>& kpar, std
   std::vector<Mat6> Sb(static_cast<size_t>(nf) * static_cast<size_t>(nf));  // S's 6x6 blocks, lower ones used
   Eigen::MatrixXd S = Eigen::MatrixXd::Zero(ncam, ncam);
   Eigen::VectorXd rhs(ncam), yc(ncam);
-  std::vector<Eigen::Matrix<double, 6, 3>> W(rows.size());
+  // W = Jc^T Jp of one point's rows at a time: kept for all rows it would be
+  // the largest buffer, and first touching its pages cost more than the
+  // products (the back-substitution forms Jp^T (Jc y) instead).
+  int max_point_rows = 0;
+  for (int c = 0; c < npf; ++c)
+    max_point_rows = std::max(max_point_rows, pstart[static_cast<size_t>(c) + 1] - pstart[static_cast<size_t>(c)]);
+  std::vector<Eigen::Matrix<double, 6, 3>> W(static_cast<size_t>(max_point_rows));
   std::vector<Eigen::Matrix3d> Vinv(static_cast<size_t>(npf));
   std::vector<Eigen::Vector3d> bp(static_cast<size_t>(npf)), yp(static_cast<size_t>(npf));
   State cand = cur;
@@ -288,11 +295,12 @@ SolveOutcome solve_native(const Selection& sel, std::vector<KfParams>& kpar, std
     for (int c = 0; c < npf && valid; ++c) {
       Eigen::Matrix3d V = Eigen::Matrix3d::Zero();
       Eigen::Vector3d b = Eigen::Vector3d::Zero();
-      for (int t = pstart[static_cast<size_t>(c)]; t < pstart[static_cast<size_t>(c) + 1]; ++t) {
+      const int r0 = pstart[static_cast<size_t>(c)], r1 = pstart[static_cast<size_t>(c) + 1];
+      for (int t = r0; t < r1; ++t) {
         const size_t j = static_cast<size_t>(prow[static_cast<size_t>(t)]);
         V.noalias() += Jp[j].transpose() * Jp[j];
         b.noalias() += Jp[j].transpose() * res[j];
-        if (rows[j].kc >= 0) W[j].noalias() = Jc[j].transpose() * Jp[j];
+        if (rows[j].kc >= 0) W[static_cast<size_t>(t - r0)].noalias() = Jc[j].transpose() * Jp[j];
       }
       for (int d = 0; d < 3; ++d) V(d, d) += damp(V(d, d));
       // Cholesky, as Ceres inverts its e-blocks (a determinant test would
@@ -305,17 +313,15 @@ SolveOutcome solve_native(const Selection& sel, std::vector<KfParams>& kpar, std
       }
       const Eigen::Matrix3d& Vi = Vinv[static_cast<size_t>(c)];
       bp[static_cast<size_t>(c)] = b;
-      for (int t = pstart[static_cast<size_t>(c)]; t < pstart[static_cast<size_t>(c) + 1]; ++t) {
-        const size_t ja = static_cast<size_t>(prow[static_cast<size_t>(t)]);
-        const int ka = rows[ja].kc;
+      for (int t = r0; t < r1; ++t) {
+        const int ka = rows[static_cast<size_t>(prow[static_cast<size_t>(t)])].kc;
         if (ka < 0) continue;
-        const Eigen::Matrix<double, 6, 3> T = W[ja] * Vi;
+        const Eigen::Matrix<double, 6, 3> T = W[static_cast<size_t>(t - r0)] * Vi;
         rhs.segment<6>(6 * ka).noalias() -= T * b;
-        for (int u = pstart[static_cast<size_t>(c)]; u < pstart[static_cast<size_t>(c) + 1]; ++u) {
-          const size_t jb = static_cast<size_t>(prow[static_cast<size_t>(u)]);
-          const int kb = rows[jb].kc;
+        for (int u = r0; u < r1; ++u) {
+          const int kb = rows[static_cast<size_t>(prow[static_cast<size_t>(u)])].kc;
           if (kb < 0 || kb > ka) continue;
-          block(ka, kb).noalias() -= T * W[jb].transpose();
+          block(ka, kb).noalias() -= T * W[static_cast<size_t>(u - r0)].transpose();
         }
       }
     }
@@ -333,7 +339,7 @@ SolveOutcome solve_native(const Selection& sel, std::vector<KfParams>& kpar, std
         Eigen::Vector3d b = bp[static_cast<size_t>(c)];
         for (int t = pstart[static_cast<size_t>(c)]; t < pstart[static_cast<size_t>(c) + 1]; ++t) {
           const size_t j = static_cast<size_t>(prow[static_cast<size_t>(t)]);
-          if (rows[j].kc >= 0) b.noalias() += W[j].transpose() * yc.segment<6>(6 * rows[j].kc);
+          if (rows[j].kc >= 0) b.noalias() += Jp[j].transpose() * (Jc[j] * yc.segment<6>(6 * rows[j].kc));
         }
         yp[static_cast<size_t>(c)] = -(Vinv[static_cast<size_t>(c)] * b);
       }
@@ -497,7 +503,6 @@ SolveOutcome solve_ceres(const Selection& sel, std::vector<KfParams>& kpar, std:
   out.time_s = summary.total_time_in_seconds;
   return out;
 }
-
 
 }  // namespace
 
