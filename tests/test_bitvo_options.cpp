@@ -65,9 +65,12 @@ TEST_CASE("bitvo options: every key changes its own line of the listing and no o
   REQUIRE(base[0] == keys[0] + " = " + (d.descriptor.rotation_invariant ? "true" : "false"));
   for (size_t k = 0; k < keys.size(); ++k) {
     bitvo::OdometryOptions o;
-    // 7 is a valid text for ints and reals; bools flip instead.
+    // 7 is a valid text for ints and reals; bools flip and the solver changes instead.
     const bool is_bool = base[k].ends_with("= true") || base[k].ends_with("= false");
-    const std::string value = is_bool ? (base[k].ends_with("true") ? "false" : "true") : (base[k].ends_with("= 7") ? "8" : "7");
+    const bool is_solver = keys[k] == "ba.linear_solver";
+    const std::string value = is_solver ? "dense_schur"
+                              : is_bool ? (base[k].ends_with("true") ? "false" : "true")
+                                        : (base[k].ends_with("= 7") ? "8" : "7");
     bitvo::set_option(o, keys[k] + "=" + value);
     const std::vector<std::string> now = lines(bitvo::describe_options(o));
     REQUIRE(now.size() == base.size());
@@ -88,6 +91,24 @@ TEST_CASE("bitvo options: the listing shows the defaults the headers document") 
   REQUIRE(s.find("\ntrack_match.radius_px = 3\n") != std::string::npos);
   REQUIRE(s.find("\nmatch.ratio_test = true\n") != std::string::npos);
   REQUIRE(s.find("\ntriangulation.min_parallax_deg = 0.5\n") != std::string::npos);
+  REQUIRE(s.find("\nba.linear_solver = native\n") != std::string::npos);
+}
+
+TEST_CASE("bitvo options: the bundle adjustment's solver by name") {
+  bitvo::OdometryOptions o;
+  REQUIRE(o.ba.linear_solver == bitvo::BALinearSolver::Native);
+  bitvo::set_option(o, "ba.linear_solver=dense_schur");
+  REQUIRE(o.ba.linear_solver == bitvo::BALinearSolver::DenseSchur);
+  bitvo::set_option(o, "ba.linear_solver = sparse_schur");
+  REQUIRE(o.ba.linear_solver == bitvo::BALinearSolver::SparseSchur);
+  bitvo::set_option(o, "ba.linear_solver=native");
+  REQUIRE(o.ba.linear_solver == bitvo::BALinearSolver::Native);
+  for (const char* bad : {"ba.linear_solver=ceres", "ba.linear_solver=Native", "ba.linear_solver=1"}) {
+    INFO(bad);
+    const std::string e = error_of(bad);
+    REQUIRE(e.find(bad) != std::string::npos);
+    REQUIRE(e.find("expected one of native dense_schur sparse_schur") != std::string::npos);
+  }
 }
 
 TEST_CASE("bitvo options: bad assignments are refused naming them") {

@@ -80,6 +80,42 @@ TEST_CASE("pipeline: the same sequence gives bit-identical trajectories pipeline
   }
 }
 
+TEST_CASE("BIT-VO with the native bundle adjustment follows Ceres' DENSE_SCHUR through suite C", "[pipeline][vo]") {
+  // The native solver takes Ceres' steps (tests/test_bitvo_pose.cpp checks
+  // one solve); here a whole run, whose every keyframe's adjustment feeds the
+  // next frames: the trajectories must agree to rounding, not merely both be
+  // good, and so must the run's decisions (poses, keyframes, map).
+  sim::SequenceOptions so;
+  so.duration_s = 4.0;  // first pose at 1.94 s, then a keyframe every 20 frames at most
+  auto once = [&](bitvo::BALinearSolver solver) {
+    sim::Sequence seq(sim::path_from_spec("C"), so);
+    pipeline::SimSource src(seq, "C");
+    pipeline::VoRunOptions o;
+    o.odometry.ba.linear_solver = solver;
+    return pipeline::run_vo(src, o);
+  };
+  const pipeline::VoRunResult a = once(bitvo::BALinearSolver::Native), b = once(bitvo::BALinearSolver::DenseSchur);
+  REQUIRE(a.estimate.size() == b.estimate.size());
+  REQUIRE(a.estimate.size() > 500);
+  REQUIRE(a.maps == b.maps);
+  double extent = 0, apart = 0, apart_deg = 0;
+  for (size_t i = 0; i < a.estimate.size(); ++i) {
+    REQUIRE(a.estimate[i].t_ns == b.estimate[i].t_ns);
+    extent = std::max(extent, (b.estimate[i].p_w_b - b.estimate[0].p_w_b).norm());
+    apart = std::max(apart, (a.estimate[i].p_w_b - b.estimate[i].p_w_b).norm());
+    apart_deg = std::max(apart_deg, a.estimate[i].q_w_b.angularDistance(b.estimate[i].q_w_b) * 180.0 / M_PI);
+  }
+  INFO("largest difference " << apart << " over an extent of " << extent << " (map units), " << apart_deg << " deg");
+  WARN("native against DENSE_SCHUR on C: largest difference " << apart << " of " << extent << ", " << apart_deg << " deg");
+  REQUIRE(extent > 0.1);
+  REQUIRE(apart <= 1e-6 * extent);
+  REQUIRE(apart_deg <= 1e-5);
+  // Both as good as the issue asks (the same number, to rounding).
+  REQUIRE(a.ate_sim3.has_value());
+  REQUIRE(b.ate_sim3.has_value());
+  CHECK(std::abs(a.ate_sim3->ate_trans_m.rmse - b.ate_sim3->ate_trans_m.rmse) <= 1e-6 * b.ate_sim3->ate_trans_m.rmse);
+}
+
 TEST_CASE("gyro integration: the rotation between frames matches the simulator's truth", "[pipeline][vo]") {
   // Noise-free rates at 400 Hz along E's turn; the truth is the camera's
   // rotation between the frame stamps, q_c0_c1 = q_w_c0^-1 q_w_c1, and the

@@ -19,7 +19,7 @@ namespace bitvo {
 
 // Sets one field from "KEY=VALUE" (no spaces needed; surrounding spaces are
 // ignored). Integers and reals must be written whole and finite; booleans as
-// true/false/1/0. Throws std::invalid_argument naming the assignment: an
+// true/false/1/0; ba.linear_solver as native, dense_schur or sparse_schur. Throws std::invalid_argument naming the assignment: an
 // unknown key (with the list of keys), a missing '=' or a malformed value. The
 // value's range is not checked here: OdometryOptions::validate() does that.
 void set_option(OdometryOptions& o, std::string_view assignment);

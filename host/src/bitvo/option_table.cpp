@@ -16,11 +16,29 @@ namespace {
 using IntRef = int& (*)(OdometryOptions&);
 using RealRef = double& (*)(OdometryOptions&);
 using BoolRef = bool& (*)(OdometryOptions&);
+using SolverRef = BALinearSolver& (*)(OdometryOptions&);
 
 struct Entry {
   std::string_view key;
-  std::variant<IntRef, RealRef, BoolRef> ref;
+  std::variant<IntRef, RealRef, BoolRef, SolverRef> ref;
 };
+
+// The names of BALinearSolver's values, as the option's text takes them.
+struct SolverName {
+  std::string_view name;
+  BALinearSolver value;
+};
+constexpr std::array kSolverNames = {
+    SolverName{"native", BALinearSolver::Native},
+    SolverName{"dense_schur", BALinearSolver::DenseSchur},
+    SolverName{"sparse_schur", BALinearSolver::SparseSchur},
+};
+
+std::string_view solver_name(BALinearSolver v) {
+  for (const SolverName& n : kSolverNames)
+    if (n.value == v) return n.name;
+  return "?";  // not reachable: every value is in the table
+}
 
 // One entry per field: its path is both the key and the accessor, so the two
 // cannot disagree. (A macro only because C++ has no reflection of names.)
@@ -76,6 +94,7 @@ const std::array kTable = {
     BITVO_OPTION(ba.min_depth),
     BITVO_OPTION(ba.function_tolerance),
     BITVO_OPTION(ba.parameter_tolerance),
+    BITVO_OPTION(ba.linear_solver),
     BITVO_OPTION(min_inliers),
     BITVO_OPTION(max_lost_frames),
     BITVO_OPTION(init_every_frames),
@@ -138,6 +157,16 @@ void set_option(OdometryOptions& o, std::string_view assignment) {
     const double v = std::strtod(text.c_str(), &end);
     if (end != text.c_str() + text.size() || errno == ERANGE || !std::isfinite(v)) fail(assignment, "expected a finite number");
     (*r)(o) = v;
+  } else if (const SolverRef* rs = std::get_if<SolverRef>(&e->ref)) {
+    const SolverName* n = nullptr;
+    for (const SolverName& x : kSolverNames)
+      if (x.name == value) n = &x;
+    if (!n) {
+      std::string m = "expected one of";
+      for (const SolverName& x : kSolverNames) m.append(" ").append(x.name);
+      fail(assignment, m);
+    }
+    (*rs)(o) = n->value;
   } else {
     bool v = false;
     if (value == "true" || value == "1")
@@ -163,6 +192,8 @@ std::string describe_options(const OdometryOptions& o) {
     std::visit([&](auto ref) {
       if constexpr (std::is_same_v<decltype(ref), BoolRef>)
         s << (ref(c) ? "true" : "false");
+      else if constexpr (std::is_same_v<decltype(ref), SolverRef>)
+        s << solver_name(ref(c));
       else
         s << ref(c);
     }, x.ref);
