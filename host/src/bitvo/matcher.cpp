@@ -2,7 +2,7 @@
 //
 // Conventions: as in the header. The train positions are bucketed into a
 // uniform grid of cells at least one radius wide (widened when the points
-// spread so far that the grid would outgrow ~4 cells per point), so the
+// spread so far that the grid would outgrow ~16 cells per point), so the
 // candidates of a query lie in the 3x3 cells around its own; every
 // candidate pair is visited once and updates both the query's and the
 // train's best, which the mutual check needs.
@@ -63,7 +63,10 @@ Grid build_grid(const std::vector<Eigen::Vector2d>& px, const std::vector<char>&
   // A little wider than the radius so rounding in the cell index can never
   // put a candidate two cells away.
   g.cell = radius * 1.001;
-  const double cap = std::max(256.0, 4.0 * n);
+  // 16 cells per point keeps radius-wide cells over a 256 x 256 image for
+  // BIT-VO's 1,300 corners (at 4 the cells doubled and a query saw 4x the
+  // candidates: BIT-VO's median frame was 11 % slower).
+  const double cap = std::max(256.0, 16.0 * n);
   for (;;) {
     const double c = std::floor((x1 - g.x0) / g.cell) + 1, r = std::floor((y1 - g.y0) / g.cell) + 1;
     if (c * r <= cap) {
