@@ -3,9 +3,9 @@
 // Conventions: as in the header. The train positions are bucketed into a
 // uniform grid of cells at least one radius wide (widened when the points
 // spread so far that the grid would outgrow ~16 cells per point), so the
-// candidates of a query lie in the 3x3 cells around its own; every
-// candidate pair is visited once and updates both the query's and the
-// train's best, which the mutual check needs.
+// candidates of a query lie in the 3x3 cells around its own (three ranges
+// of the grid order, one per row); every candidate pair is visited once and
+// updates both the query's and the train's best, which the mutual check needs.
 #include "bitvo/matcher.hpp"
 
 #include <algorithm>
@@ -133,24 +133,25 @@ std::vector<Match> match_in_radius(const std::vector<Eigen::Vector2d>& query_px,
       if (fc < -1 || fr < -1 || fc > g.cols || fr > g.rows) continue;  // no train within a cell
       const int c = static_cast<int>(fc), r = static_cast<int>(fr);
       bool in_radius = false;
+      const int c_lo = std::max(0, c - 1), c_hi = std::min(g.cols - 1, c + 1);
       for (int rr = std::max(0, r - 1); rr <= std::min(g.rows - 1, r + 1); ++rr) {
-        for (int cc = std::max(0, c - 1); cc <= std::min(g.cols - 1, c + 1); ++cc) {
-          const size_t cell = static_cast<size_t>(rr) * static_cast<size_t>(g.cols) + static_cast<size_t>(cc);
-          for (int k = g.start[cell]; k < g.start[cell + 1]; ++k) {
-            const int t = g.order[static_cast<size_t>(k)];
-            const double sq = (train_px[static_cast<size_t>(t)] - p).squaredNorm();
-            if (sq > r2) continue;
-            ++st.pairs_in_radius;
-            in_radius = true;
-            const int d = std::popcount(query_desc[q] ^ train_desc[static_cast<size_t>(t)]);
-            if (d > o.max_hamming) continue;
-            const double cost = d + o.pixel_weight * std::sqrt(sq);
-            Best& b = q_best[q];
-            if (b.idx >= 0) q_second[q] = std::min(q_second[q], std::max(cost, b.cost));
-            if (b.better(cost, sq, t)) b = Best{t, d, cost, sq};
-            Best& tb = t_best[static_cast<size_t>(t)];
-            if (tb.better(cost, sq, static_cast<int>(q))) tb = Best{static_cast<int>(q), d, cost, sq};
-          }
+        // The row's cells c_lo..c_hi are consecutive in the grid's order: one range.
+        const size_t row = static_cast<size_t>(rr) * static_cast<size_t>(g.cols);
+        const int k_end = g.start[row + static_cast<size_t>(c_hi) + 1];
+        for (int k = g.start[row + static_cast<size_t>(c_lo)]; k < k_end; ++k) {
+          const int t = g.order[static_cast<size_t>(k)];
+          const double sq = (train_px[static_cast<size_t>(t)] - p).squaredNorm();
+          if (sq > r2) continue;
+          ++st.pairs_in_radius;
+          in_radius = true;
+          const int d = std::popcount(query_desc[q] ^ train_desc[static_cast<size_t>(t)]);
+          if (d > o.max_hamming) continue;
+          const double cost = d + o.pixel_weight * std::sqrt(sq);
+          Best& b = q_best[q];
+          if (b.idx >= 0) q_second[q] = std::min(q_second[q], std::max(cost, b.cost));
+          if (b.better(cost, sq, t)) b = Best{t, d, cost, sq};
+          Best& tb = t_best[static_cast<size_t>(t)];
+          if (tb.better(cost, sq, static_cast<int>(q))) tb = Best{static_cast<int>(q), d, cost, sq};
         }
       }
       st.queries_in_radius += in_radius;
