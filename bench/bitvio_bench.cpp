@@ -123,8 +123,7 @@ void BM_bundle_adjust(benchmark::State& st) {
   st.counters["final_cost"] = final_cost;
 }
 
-// One iteration = the whole sequence C (1,441 frames; 1,201 before its still
-// start) through a fresh Odometry.
+// One iteration = the whole sequence C (1,441 frames) through a fresh Odometry.
 void BM_bitvo_sequence(benchmark::State& st) {
   const auto& frames = recorded("C");
   std::vector<double> us;
