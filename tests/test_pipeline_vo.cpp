@@ -84,7 +84,7 @@ TEST_CASE("BIT-VO with the native bundle adjustment follows Ceres' DENSE_SCHUR t
   // The native solver takes Ceres' steps (tests/test_bitvo_pose.cpp checks
   // one solve); here a whole run, whose every keyframe's adjustment feeds the
   // next frames: the trajectories must agree to rounding, not merely both be
-  // good, and so must the run's decisions (poses, keyframes, map).
+  // good, and so must the run's decisions (which frames have a pose, the maps).
   sim::SequenceOptions so;
   so.duration_s = 4.0;  // first pose at 1.94 s, then a keyframe every 20 frames at most
   auto once = [&](bitvo::BALinearSolver solver) {
@@ -105,12 +105,12 @@ TEST_CASE("BIT-VO with the native bundle adjustment follows Ceres' DENSE_SCHUR t
     apart = std::max(apart, (a.estimate[i].p_w_b - b.estimate[i].p_w_b).norm());
     apart_deg = std::max(apart_deg, a.estimate[i].q_w_b.angularDistance(b.estimate[i].q_w_b) * 180.0 / M_PI);
   }
-  INFO("largest difference " << apart << " over an extent of " << extent << " (map units), " << apart_deg << " deg");
-  WARN("native against DENSE_SCHUR on C: largest difference " << apart << " of " << extent << ", " << apart_deg << " deg");
+  WARN("native against DENSE_SCHUR on C: largest difference " << apart << " over an extent of " << extent
+                                                                << " (map units), " << apart_deg << " deg");
   REQUIRE(extent > 0.1);
   REQUIRE(apart <= 1e-6 * extent);
   REQUIRE(apart_deg <= 1e-5);
-  // Both as good as the issue asks (the same number, to rounding).
+  // And so the same ATE, to rounding.
   REQUIRE(a.ate_sim3.has_value());
   REQUIRE(b.ate_sim3.has_value());
   CHECK(std::abs(a.ate_sim3->ate_trans_m.rmse - b.ate_sim3->ate_trans_m.rmse) <= 1e-6 * b.ate_sim3->ate_trans_m.rmse);
