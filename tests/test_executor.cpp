@@ -1,7 +1,8 @@
 // The cache-friendly wavefront executor must give exactly what running the
 // ICWs one after the other gives. Random runs of bus/bus2/bus3/rpix/nop with
-// neighbour operands, on arrays tall enough to take the wavefront path,
-// against the plain row-by-row path (threads = 2) and the scalar reference.
+// neighbour operands, and the where() that may end a run, on arrays tall
+// enough to take the wavefront path, against the plain row-by-row path
+// (threads = 2) and the scalar reference.
 #include <catch2/catch.hpp>
 
 #include <random>
@@ -118,6 +119,10 @@ void compare_paths(const fpsp::Program& p, int rows, int cols, std::mt19937& rng
     REQUIRE(a == b);
     for (size_t i = 0; i < a.size(); ++i) REQUIRE(a[i] == Approx(c[i]).margin(1e-3));
   }
+  // A where() that ends a run executes inside its wavefront.
+  INFO("trial " << trial << " FLAG\n" << fpsp::disassemble(p));
+  REQUIRE(wave.digital(Reg::FLAG) == plain.digital(Reg::FLAG));
+  REQUIRE(wave.digital(Reg::FLAG) == ref.D(Reg::FLAG));
 }
 }  // namespace
 

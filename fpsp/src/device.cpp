@@ -144,6 +144,9 @@ void Device::run(const Program& p) {
     if (o_.threads == 1 && flag_all_ && o_.rows >= 4 * kChunkRows) {
       size_t j = i;
       while (j < v.size() && wavefront_op(v[j].op)) ++j;
+      // A where() that ends the run tests its sources while their rows are
+      // still in cache; later ops would see its FLAG, so it can only be last.
+      if (j > i && j < v.size() && v[j].op == Op::where) ++j;
       if (j - i >= 2) {
         run_wavefront(v.data() + i, v.data() + j, v.data() + v.size());
         i = j;
@@ -331,6 +334,17 @@ void Device::run_wavefront(const Icw* b, const Icw* e, const Icw* kernel_end) {
   for (const Icw& icw : ops) {
     if (icw.op == Op::nop) continue;
     Dec d;
+    if (icw.op == Op::where) {
+      d.where = true;
+      d.nsrc = icw.nsrc;
+      for (int j = 0; j < icw.nsrc; ++j) {
+        const Reg sr = icw.src(j);
+        const Offset o = is_neighbour(sr) ? offset_of(dir_of_neighbour(sr)) : Offset{};
+        d.src[j] = {analog_plane_of(sr), o.dr, static_cast<long>(o.dr) * S + o.dc};
+      }
+      raw.push_back(d);
+      continue;
+    }
     if (icw.op == Op::rpix) {
       if (!raw.empty() && raw.back().rpix) continue;  // resetting twice changes nothing
       d.rpix = true;
@@ -364,7 +378,7 @@ void Device::run_wavefront(const Icw* b, const Icw* e, const Icw* kernel_end) {
       for (int i = 0; i < raw[m].ndst; ++i)
         if (raw[m].dplane[i] == p) return false;
     }
-    bool flag_partial = false;
+    bool flag_partial = !raw.empty() && raw.back().where;  // the run's own where()
     for (const Icw* i = e; i != kernel_end; ++i) {
       const NativeInfo& n = native_info(i->op);
       if (n.src_kind == Operand::AnalogSrc || n.src_kind == Operand::LocalAnalog)
@@ -455,6 +469,13 @@ void Device::run_wavefront(const Icw* b, const Icw* e, const Icw* kernel_end) {
       const int chunk = t - d.lag;
       if (chunk < 0 || chunk >= chunks) continue;
       const int ra = chunk * kChunkRows, rb = std::min(R, ra + kChunkRows);
+      if (d.where) {
+        const long base = static_cast<long>(at(ra, 0));
+        const float* sr[3];
+        for (int j = 0; j < d.nsrc; ++j) sr[j] = plane(d.src[j].plane) + d.src[j].off + base;
+        detail::where_rows(sr, d.nsrc, rb - ra, C, S, bits(Reg::FLAG) + static_cast<size_t>(ra) * wpr_, wpr_);
+        continue;
+      }
       if (d.rpix) {
         float* pix = plane(kPixPlane);
         for (int r = ra; r < rb; ++r) std::fill_n(pix + at(r, 0), C, o_.pix_reset);
@@ -485,6 +506,7 @@ void Device::run_wavefront(const Icw* b, const Icw* e, const Icw* kernel_end) {
       detail::bus_rows(dp, d.ndst, sp, d.nsrc, ra, rb, C, S, d.k, lo, hi);
     }
   }
+  if (!dec.empty() && dec.back().where) flag_changed();
 }
 
 void Device::exec_where(const Icw& icw) {
@@ -496,13 +518,9 @@ void Device::exec_where(const Icw& icw) {
     const Offset o = is_neighbour(s) ? offset_of(dir_of_neighbour(s)) : Offset{};
     src[j] = plane(analog_plane_of(s)) + static_cast<long>(o.dr) * S + o.dc;
   }
-  uint64_t* fl = bits(Reg::FLAG);
-  for (int r = 0; r < R; ++r) {
-    const long base = static_cast<long>(at(r, 0));
-    const float* sr[3];
-    for (int j = 0; j < ns; ++j) sr[j] = src[j] + base;
-    detail::where_row(sr, ns, C, fl + static_cast<size_t>(r) * wpr_);
-  }
+  const long base = static_cast<long>(at(0, 0));
+  for (int j = 0; j < ns; ++j) src[j] += base;
+  detail::where_rows(src, ns, R, C, S, bits(Reg::FLAG), wpr_);
   flag_changed();
 }
 

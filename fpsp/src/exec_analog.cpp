@@ -171,7 +171,7 @@ void scaled_sum_row(float* out, const float* const* src, int nsrc, int cols, flo
   }
 }
 
-// where() for one row: bit c of out[c / 64] := src[0][c] + ... > 0. The sum
+// where() for rows of PEs: bit c of out[c / 64] := src[0][c] + ... > 0. The sum
 // stays in registers, added in the same order as the scalar loop, so the
 // result is the same to the bit. Compilers do not turn a compare-and-shift
 // loop into movemask, so the vector paths are written with intrinsics and
@@ -187,75 +187,91 @@ template <int N>
   return word;
 }
 
+// Each variant loops over the rows itself: a call per row cost as much as
+// the row's work (256 calls of 16 vector steps each).
 #if defined(__GNUC__) && defined(__x86_64__)
 template <int N>
-__attribute__((target("avx512f"))) void where_row_avx512(const float* const* src, int n, uint64_t* out) {
+__attribute__((target("avx512f"))) void where_rows_avx512(const float* const* src, int rows, int n, long stride,
+                                                          uint64_t* out, int words) {
   const __m512 zero = _mm512_setzero_ps();
-  for (int w = 0; w * 64 < n; ++w) {
-    const int c0 = w * 64, m = std::min(64, n - c0);
-    uint64_t word = 0;
-    int i = 0;
-    for (; i + 16 <= m; i += 16) {
-      __m512 acc = _mm512_loadu_ps(src[0] + c0 + i);
-      if constexpr (N > 1) acc = _mm512_add_ps(acc, _mm512_loadu_ps(src[1] + c0 + i));
-      if constexpr (N > 2) acc = _mm512_add_ps(acc, _mm512_loadu_ps(src[2] + c0 + i));
-      word |= static_cast<uint64_t>(_mm512_cmp_ps_mask(acc, zero, _CMP_GT_OQ)) << i;
+  for (int r = 0; r < rows; ++r, out += words) {
+    const float* s[N];
+    for (int j = 0; j < N; ++j) s[j] = src[j] + r * stride;
+    for (int w = 0; w * 64 < n; ++w) {
+      const int c0 = w * 64, m = std::min(64, n - c0);
+      uint64_t word = 0;
+      int i = 0;
+      for (; i + 16 <= m; i += 16) {
+        __m512 acc = _mm512_loadu_ps(s[0] + c0 + i);
+        if constexpr (N > 1) acc = _mm512_add_ps(acc, _mm512_loadu_ps(s[1] + c0 + i));
+        if constexpr (N > 2) acc = _mm512_add_ps(acc, _mm512_loadu_ps(s[2] + c0 + i));
+        word |= static_cast<uint64_t>(_mm512_cmp_ps_mask(acc, zero, _CMP_GT_OQ)) << i;
+      }
+      out[w] = where_tail<N>(s, c0, i, m, word);
     }
-    out[w] = where_tail<N>(src, c0, i, m, word);
   }
 }
 template <int N>
-__attribute__((target("avx2"))) void where_row_avx2(const float* const* src, int n, uint64_t* out) {
+__attribute__((target("avx2"))) void where_rows_avx2(const float* const* src, int rows, int n, long stride,
+                                                     uint64_t* out, int words) {
   const __m256 zero = _mm256_setzero_ps();
-  for (int w = 0; w * 64 < n; ++w) {
-    const int c0 = w * 64, m = std::min(64, n - c0);
-    uint64_t word = 0;
-    int i = 0;
-    for (; i + 8 <= m; i += 8) {
-      __m256 acc = _mm256_loadu_ps(src[0] + c0 + i);
-      if constexpr (N > 1) acc = _mm256_add_ps(acc, _mm256_loadu_ps(src[1] + c0 + i));
-      if constexpr (N > 2) acc = _mm256_add_ps(acc, _mm256_loadu_ps(src[2] + c0 + i));
-      word |= static_cast<uint64_t>(_mm256_movemask_ps(_mm256_cmp_ps(acc, zero, _CMP_GT_OQ))) << i;
+  for (int r = 0; r < rows; ++r, out += words) {
+    const float* s[N];
+    for (int j = 0; j < N; ++j) s[j] = src[j] + r * stride;
+    for (int w = 0; w * 64 < n; ++w) {
+      const int c0 = w * 64, m = std::min(64, n - c0);
+      uint64_t word = 0;
+      int i = 0;
+      for (; i + 8 <= m; i += 8) {
+        __m256 acc = _mm256_loadu_ps(s[0] + c0 + i);
+        if constexpr (N > 1) acc = _mm256_add_ps(acc, _mm256_loadu_ps(s[1] + c0 + i));
+        if constexpr (N > 2) acc = _mm256_add_ps(acc, _mm256_loadu_ps(s[2] + c0 + i));
+        word |= static_cast<uint64_t>(_mm256_movemask_ps(_mm256_cmp_ps(acc, zero, _CMP_GT_OQ))) << i;
+      }
+      out[w] = where_tail<N>(s, c0, i, m, word);
     }
-    out[w] = where_tail<N>(src, c0, i, m, word);
   }
 }
 #endif
 
 template <int N>
-void where_row_base(const float* const* src, int n, uint64_t* out) {
-  for (int w = 0; w * 64 < n; ++w) {
-    const int c0 = w * 64, m = std::min(64, n - c0);
-    uint64_t word = 0;
-    int i = 0;
+void where_rows_base(const float* const* src, int rows, int n, long stride, uint64_t* out, int words) {
+  for (int r = 0; r < rows; ++r, out += words) {
+    const float* s[N];
+    for (int j = 0; j < N; ++j) s[j] = src[j] + r * stride;
+    for (int w = 0; w * 64 < n; ++w) {
+      const int c0 = w * 64, m = std::min(64, n - c0);
+      uint64_t word = 0;
+      int i = 0;
 #if defined(__SSE2__)
-    const __m128 zero = _mm_setzero_ps();
-    for (; i + 4 <= m; i += 4) {
-      __m128 acc = _mm_loadu_ps(src[0] + c0 + i);
-      if constexpr (N > 1) acc = _mm_add_ps(acc, _mm_loadu_ps(src[1] + c0 + i));
-      if constexpr (N > 2) acc = _mm_add_ps(acc, _mm_loadu_ps(src[2] + c0 + i));
-      word |= static_cast<uint64_t>(_mm_movemask_ps(_mm_cmpgt_ps(acc, zero))) << i;
-    }
+      const __m128 zero = _mm_setzero_ps();
+      for (; i + 4 <= m; i += 4) {
+        __m128 acc = _mm_loadu_ps(s[0] + c0 + i);
+        if constexpr (N > 1) acc = _mm_add_ps(acc, _mm_loadu_ps(s[1] + c0 + i));
+        if constexpr (N > 2) acc = _mm_add_ps(acc, _mm_loadu_ps(s[2] + c0 + i));
+        word |= static_cast<uint64_t>(_mm_movemask_ps(_mm_cmpgt_ps(acc, zero))) << i;
+      }
 #endif
-    out[w] = where_tail<N>(src, c0, i, m, word);
+      out[w] = where_tail<N>(s, c0, i, m, word);
+    }
   }
 }
 
 template <int N>
-void where_row_n(const float* const* src, int n, uint64_t* out) {
+void where_rows_n(const float* const* src, int rows, int n, long stride, uint64_t* out, int words) {
 #if defined(__GNUC__) && defined(__x86_64__)
   static const int level = __builtin_cpu_supports("avx512f") ? 2 : __builtin_cpu_supports("avx2") ? 1 : 0;
-  if (level == 2) return where_row_avx512<N>(src, n, out);
-  if (level == 1) return where_row_avx2<N>(src, n, out);
+  if (level == 2) return where_rows_avx512<N>(src, rows, n, stride, out, words);
+  if (level == 1) return where_rows_avx2<N>(src, rows, n, stride, out, words);
 #endif
-  where_row_base<N>(src, n, out);
+  where_rows_base<N>(src, rows, n, stride, out, words);
 }
 
-void where_row(const float* const* src, int nsrc, int n, uint64_t* out) {
+void where_rows(const float* const* src, int nsrc, int rows, int n, long stride, uint64_t* out, int words) {
   switch (nsrc) {
-    case 1: where_row_n<1>(src, n, out); break;
-    case 2: where_row_n<2>(src, n, out); break;
-    default: where_row_n<3>(src, n, out); break;
+    case 1: where_rows_n<1>(src, rows, n, stride, out, words); break;
+    case 2: where_rows_n<2>(src, rows, n, stride, out, words); break;
+    default: where_rows_n<3>(src, rows, n, stride, out, words); break;
   }
 }
 

@@ -37,8 +37,10 @@ void bus_pair_rows(float* t_dst, const float* const* s1, int n1, float k1, float
 // the transfer error before saturating).
 void scaled_sum_row(float* out, const float* const* src, int nsrc, int cols, float k);
 
-// where() for one row of n PEs: bit c of out[c / 64] := sum_j src[j][c] > 0.
-void where_row(const float* const* src, int nsrc, int n, uint64_t* out);
+// where() for `rows` rows of n PEs: row r of the sources starts at
+// src[j] + r * stride, its bits at out + r * words; bit c of a row's word
+// c / 64 := sum_j src[j][c] > 0.
+void where_rows(const float* const* src, int nsrc, int rows, int n, long stride, uint64_t* out, int words);
 
 // Digital planes (bit-packed, 64 PEs a word): out[i] := OR_j s[j][i], or its
 // complement with `invert`, over n words. out may be one of the sources.

@@ -187,6 +187,7 @@ class Device {
   };
   struct WaveOp {
     bool rpix = false;
+    bool where = false;  // FLAG := sum of the sources > 0 (only as a run's last op)
     int nsrc = 0, ndst = 0;
     WaveSrc src[4];
     int dplane[3]{};
