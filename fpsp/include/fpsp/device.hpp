@@ -178,7 +178,7 @@ class Device {
   const uint64_t* bits(Reg d) const { return digital_.data() + static_cast<size_t>(digital_index(d)) * bits_size_; }
 
   void exec(const Icw& icw);
-  static constexpr int kChunkRows = 8;  // rows per chunk of the wavefront executor
+  static constexpr int kChunkRows = 4;  // rows per chunk of the wavefront executor
   void run_wavefront(const Icw* b, const Icw* e, const Icw* kernel_end);
   // One decoded transfer of the wavefront executor (device.cpp).
   struct WaveSrc {
