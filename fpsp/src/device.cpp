@@ -331,17 +331,22 @@ void Device::run_wavefront(const Icw* b, const Icw* e, const Icw* kernel_end) {
   raw.clear();
   dec.clear();
   for (const Icw* i = b; i != e; ++i) split_bus(*i, ops);
+  // The sources of icw as read by a PE whose own operands lie at `local`
+  // (a bus to a neighbour reads its local sources at that neighbour).
+  const auto decode_sources = [&](const Icw& icw, Offset local, Dec& d) {
+    d.nsrc = icw.nsrc;
+    for (int j = 0; j < icw.nsrc; ++j) {
+      const Reg sr = icw.src(j);
+      const Offset o = is_neighbour(sr) ? offset_of(dir_of_neighbour(sr)) : local;
+      d.src[j] = {analog_plane_of(sr), o.dr, static_cast<long>(o.dr) * S + o.dc};
+    }
+  };
   for (const Icw& icw : ops) {
     if (icw.op == Op::nop) continue;
     Dec d;
     if (icw.op == Op::where) {
       d.where = true;
-      d.nsrc = icw.nsrc;
-      for (int j = 0; j < icw.nsrc; ++j) {
-        const Reg sr = icw.src(j);
-        const Offset o = is_neighbour(sr) ? offset_of(dir_of_neighbour(sr)) : Offset{};
-        d.src[j] = {analog_plane_of(sr), o.dr, static_cast<long>(o.dr) * S + o.dc};
-      }
+      decode_sources(icw, Offset{}, d);
       raw.push_back(d);
       continue;
     }
@@ -357,12 +362,7 @@ void Device::run_wavefront(const Icw* b, const Icw* e, const Icw* kernel_end) {
     Offset dst_off{};
     for (int i = 0; i < icw.ndst; ++i)
       if (is_neighbour(icw.dst(i))) dst_off = offset_of(opposite(dir_of_neighbour(icw.dst(i))));
-    d.nsrc = icw.nsrc;
-    for (int j = 0; j < icw.nsrc; ++j) {
-      const Reg sr = icw.src(j);
-      const Offset o = is_neighbour(sr) ? offset_of(dir_of_neighbour(sr)) : dst_off;
-      d.src[j] = {analog_plane_of(sr), o.dr, static_cast<long>(o.dr) * S + o.dc};
-    }
+    decode_sources(icw, dst_off, d);
     d.ndst = icw.ndst;
     for (int i = 0; i < icw.ndst; ++i) d.dplane[i] = analog_plane_of(icw.dst(i));
     if (noisy) d.noise_id = noise_.begin_icw(d.ndst);  // in program order, as exec_bus draws them
