@@ -42,9 +42,11 @@ add_executable(test_sdk
 target_link_libraries(test_sdk PRIVATE scamp5_sdk test_main)
 catch_discover_tests(test_sdk)
 
-# The wavefront executor against in-order execution and the scalar reference.
+# The wavefront executor against in-order execution and the scalar reference;
+# where()'s loops on each instruction set (fpsp/src/exec_analog.hpp, private).
 add_executable(test_executor test_executor.cpp)
 target_link_libraries(test_executor PRIVATE fpsp test_main)
+target_include_directories(test_executor PRIVATE ${PROJECT_SOURCE_DIR}/fpsp/src)
 catch_discover_tests(test_executor)
 
 # The BIT-VO front end against OpenCV on real frames.

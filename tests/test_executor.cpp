@@ -7,6 +7,7 @@
 
 #include <random>
 
+#include "exec_analog.hpp"
 #include "fpsp/device.hpp"
 #include "fpsp/image.hpp"
 #include "fpsp/kernel.hpp"
@@ -200,4 +201,43 @@ TEST_CASE("executor: a fused pair adds its sources in program order", "[executor
   // The inputs are such that the association changes some sums (else this
   // test could not tell the orders apart).
   REQUIRE(order_matters > 0);
+}
+
+TEST_CASE("executor: where() sets the same bits on every instruction set the CPU has", "[executor]") {
+  // The device runs only the best one, so on an AVX-512 machine the AVX2 and
+  // baseline loops would otherwise go untested. Widths cover a partial vector,
+  // a partial word and several words; rows are `stride` floats apart.
+  using fpsp::detail::Isa;
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<float> u(-1, 1);
+  int run = 0;
+  for (Isa isa : {Isa::Baseline, Isa::Avx2, Isa::Avx512}) {
+    if (!fpsp::detail::cpu_has(isa)) continue;
+    ++run;
+    for (int n : {1, 5, 16, 63, 64, 65, 77, 130, 256})
+      for (int nsrc = 1; nsrc <= 3; ++nsrc) {
+        constexpr int rows = 5;
+        constexpr long stride = 272;
+        const int words = (n + 63) / 64;
+        std::vector<float> planes[3];
+        const float* src[3];
+        for (int j = 0; j < 3; ++j) {
+          planes[j].resize(static_cast<size_t>(rows * stride));
+          for (float& x : planes[j]) x = u(rng);
+          src[j] = planes[j].data();
+        }
+        std::vector<uint64_t> want(static_cast<size_t>(rows * words), 0), got(want.size(), ~uint64_t{0});
+        for (int r = 0; r < rows; ++r)
+          for (int c = 0; c < n; ++c) {
+            float sum = src[0][r * stride + c];  // in the loops' order
+            for (int j = 1; j < nsrc; ++j) sum += src[j][r * stride + c];
+            if (sum > 0) want[static_cast<size_t>(r * words + c / 64)] |= uint64_t{1} << (c % 64);
+          }
+        fpsp::detail::where_rows(src, nsrc, rows, n, stride, got.data(), words, isa);
+        INFO("isa " << static_cast<int>(isa) << " width " << n << " sources " << nsrc);
+        REQUIRE(got == want);
+      }
+  }
+  WARN(run << " of 3 instruction sets of where() checked on this CPU");
+  REQUIRE(run >= 1);
 }

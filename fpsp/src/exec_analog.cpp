@@ -258,21 +258,34 @@ void where_rows_base(const float* const* src, int rows, int n, long stride, uint
 }
 
 template <int N>
-void where_rows_n(const float* const* src, int rows, int n, long stride, uint64_t* out, int words) {
+void where_rows_n(const float* const* src, int rows, int n, long stride, uint64_t* out, int words, Isa isa) {
 #if defined(__GNUC__) && defined(__x86_64__)
-  static const int level = __builtin_cpu_supports("avx512f") ? 2 : __builtin_cpu_supports("avx2") ? 1 : 0;
-  if (level == 2) return where_rows_avx512<N>(src, rows, n, stride, out, words);
-  if (level == 1) return where_rows_avx2<N>(src, rows, n, stride, out, words);
+  if (isa == Isa::Avx512) return where_rows_avx512<N>(src, rows, n, stride, out, words);
+  if (isa == Isa::Avx2) return where_rows_avx2<N>(src, rows, n, stride, out, words);
 #endif
   where_rows_base<N>(src, rows, n, stride, out, words);
 }
 
-void where_rows(const float* const* src, int nsrc, int rows, int n, long stride, uint64_t* out, int words) {
+bool cpu_has(Isa isa) {
+#if defined(__GNUC__) && defined(__x86_64__)
+  if (isa == Isa::Avx512) return __builtin_cpu_supports("avx512f");
+  if (isa == Isa::Avx2) return __builtin_cpu_supports("avx2");
+#endif
+  return isa == Isa::Baseline;
+}
+
+void where_rows(const float* const* src, int nsrc, int rows, int n, long stride, uint64_t* out, int words, Isa isa) {
+  if (!cpu_has(isa)) isa = Isa::Baseline;
   switch (nsrc) {
-    case 1: where_rows_n<1>(src, rows, n, stride, out, words); break;
-    case 2: where_rows_n<2>(src, rows, n, stride, out, words); break;
-    default: where_rows_n<3>(src, rows, n, stride, out, words); break;
+    case 1: where_rows_n<1>(src, rows, n, stride, out, words, isa); break;
+    case 2: where_rows_n<2>(src, rows, n, stride, out, words, isa); break;
+    default: where_rows_n<3>(src, rows, n, stride, out, words, isa); break;
   }
+}
+
+void where_rows(const float* const* src, int nsrc, int rows, int n, long stride, uint64_t* out, int words) {
+  static const Isa best = cpu_has(Isa::Avx512) ? Isa::Avx512 : cpu_has(Isa::Avx2) ? Isa::Avx2 : Isa::Baseline;
+  where_rows(src, nsrc, rows, n, stride, out, words, best);
 }
 
 namespace {

@@ -42,6 +42,12 @@ void scaled_sum_row(float* out, const float* const* src, int nsrc, int cols, flo
 // c / 64 := sum_j src[j][c] > 0.
 void where_rows(const float* const* src, int nsrc, int rows, int n, long stride, uint64_t* out, int words);
 
+// The instruction sets of where()'s hand-written loops (the other loops use
+// target_clones). where_rows runs the best the CPU has; tests run each one.
+enum class Isa { Baseline, Avx2, Avx512 };
+bool cpu_has(Isa isa);
+void where_rows(const float* const* src, int nsrc, int rows, int n, long stride, uint64_t* out, int words, Isa isa);
+
 // Digital planes (bit-packed, 64 PEs a word): out[i] := OR_j s[j][i], or its
 // complement with `invert`, over n words. out may be one of the sources.
 void or_words(uint64_t* out, const uint64_t* const* s, int nsrc, std::size_t n, bool invert);
