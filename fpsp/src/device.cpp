@@ -108,6 +108,19 @@ Device::Device(DeviceOptions o) : o_(std::move(o)) {
 // ------------------------------------------------------------ execution ---
 
 namespace {
+// The sources of icw as the wavefront decodes them (WaveOp): plane, row
+// offset and pointer offset, for a PE whose own operands lie at `local` (a
+// bus to a neighbour reads its local sources at that neighbour).
+template <class Op_>
+void decode_sources(const Icw& icw, Offset local, int stride, Op_& d) {
+  d.nsrc = icw.nsrc;
+  for (int j = 0; j < icw.nsrc; ++j) {
+    const Reg sr = icw.src(j);
+    const Offset o = is_neighbour(sr) ? offset_of(dir_of_neighbour(sr)) : local;
+    d.src[j] = {analog_plane_of(sr), o.dr, static_cast<long>(o.dr) * stride + o.dc};
+  }
+}
+
 // A bus with a neighbour destination beside local ones sends each PE's sum to
 // its own registers and to the neighbour's NEWS: as separate one-destination
 // transfers, each destination sees the sources at its own offset.
@@ -331,22 +344,12 @@ void Device::run_wavefront(const Icw* b, const Icw* e, const Icw* kernel_end) {
   raw.clear();
   dec.clear();
   for (const Icw* i = b; i != e; ++i) split_bus(*i, ops);
-  // The sources of icw as read by a PE whose own operands lie at `local`
-  // (a bus to a neighbour reads its local sources at that neighbour).
-  const auto decode_sources = [&](const Icw& icw, Offset local, Dec& d) {
-    d.nsrc = icw.nsrc;
-    for (int j = 0; j < icw.nsrc; ++j) {
-      const Reg sr = icw.src(j);
-      const Offset o = is_neighbour(sr) ? offset_of(dir_of_neighbour(sr)) : local;
-      d.src[j] = {analog_plane_of(sr), o.dr, static_cast<long>(o.dr) * S + o.dc};
-    }
-  };
   for (const Icw& icw : ops) {
     if (icw.op == Op::nop) continue;
     Dec d;
     if (icw.op == Op::where) {
       d.where = true;
-      decode_sources(icw, Offset{}, d);
+      decode_sources(icw, Offset{}, S, d);
       raw.push_back(d);
       continue;
     }
@@ -362,7 +365,7 @@ void Device::run_wavefront(const Icw* b, const Icw* e, const Icw* kernel_end) {
     Offset dst_off{};
     for (int i = 0; i < icw.ndst; ++i)
       if (is_neighbour(icw.dst(i))) dst_off = offset_of(opposite(dir_of_neighbour(icw.dst(i))));
-    decode_sources(icw, dst_off, d);
+    decode_sources(icw, dst_off, S, d);
     d.ndst = icw.ndst;
     for (int i = 0; i < icw.ndst; ++i) d.dplane[i] = analog_plane_of(icw.dst(i));
     if (noisy) d.noise_id = noise_.begin_icw(d.ndst);  // in program order, as exec_bus draws them
@@ -470,10 +473,7 @@ void Device::run_wavefront(const Icw* b, const Icw* e, const Icw* kernel_end) {
       if (chunk < 0 || chunk >= chunks) continue;
       const int ra = chunk * kChunkRows, rb = std::min(R, ra + kChunkRows);
       if (d.where) {
-        const long base = static_cast<long>(at(ra, 0));
-        const float* sr[3];
-        for (int j = 0; j < d.nsrc; ++j) sr[j] = plane(d.src[j].plane) + d.src[j].off + base;
-        detail::where_rows(sr, d.nsrc, rb - ra, C, S, bits(Reg::FLAG) + static_cast<size_t>(ra) * wpr_, wpr_);
+        where_rows(d, ra, rb);
         continue;
       }
       if (d.rpix) {
@@ -509,18 +509,17 @@ void Device::run_wavefront(const Icw* b, const Icw* e, const Icw* kernel_end) {
   if (!dec.empty() && dec.back().where) flag_changed();
 }
 
+void Device::where_rows(const WaveOp& d, int ra, int rb) {
+  const long base = static_cast<long>(at(ra, 0));
+  const float* sr[3];
+  for (int j = 0; j < d.nsrc; ++j) sr[j] = plane(d.src[j].plane) + d.src[j].off + base;
+  detail::where_rows(sr, d.nsrc, rb - ra, o_.cols, stride_, bits(Reg::FLAG) + static_cast<size_t>(ra) * wpr_, wpr_);
+}
+
 void Device::exec_where(const Icw& icw) {
-  const int R = o_.rows, C = o_.cols, S = stride_;
-  const int ns = icw.nsrc;
-  const float* src[3];
-  for (int j = 0; j < ns; ++j) {
-    const Reg s = icw.src(j);
-    const Offset o = is_neighbour(s) ? offset_of(dir_of_neighbour(s)) : Offset{};
-    src[j] = plane(analog_plane_of(s)) + static_cast<long>(o.dr) * S + o.dc;
-  }
-  const long base = static_cast<long>(at(0, 0));
-  for (int j = 0; j < ns; ++j) src[j] += base;
-  detail::where_rows(src, ns, R, C, S, bits(Reg::FLAG), wpr_);
+  WaveOp d;
+  decode_sources(icw, Offset{}, stride_, d);
+  where_rows(d, 0, o_.rows);
   flag_changed();
 }
 

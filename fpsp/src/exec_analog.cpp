@@ -274,8 +274,10 @@ bool cpu_has(Isa isa) {
   return isa == Isa::Baseline;
 }
 
-void where_rows(const float* const* src, int nsrc, int rows, int n, long stride, uint64_t* out, int words, Isa isa) {
-  if (!cpu_has(isa)) isa = Isa::Baseline;
+namespace {
+// isa must be one the CPU has.
+void where_rows_on(const float* const* src, int nsrc, int rows, int n, long stride, uint64_t* out, int words,
+                   Isa isa) {
   switch (nsrc) {
     case 1: where_rows_n<1>(src, rows, n, stride, out, words, isa); break;
     case 2: where_rows_n<2>(src, rows, n, stride, out, words, isa); break;
@@ -283,9 +285,15 @@ void where_rows(const float* const* src, int nsrc, int rows, int n, long stride,
   }
 }
 
+}  // namespace
+
+void where_rows(const float* const* src, int nsrc, int rows, int n, long stride, uint64_t* out, int words, Isa isa) {
+  where_rows_on(src, nsrc, rows, n, stride, out, words, cpu_has(isa) ? isa : Isa::Baseline);
+}
+
 void where_rows(const float* const* src, int nsrc, int rows, int n, long stride, uint64_t* out, int words) {
   static const Isa best = cpu_has(Isa::Avx512) ? Isa::Avx512 : cpu_has(Isa::Avx2) ? Isa::Avx2 : Isa::Baseline;
-  where_rows(src, nsrc, rows, n, stride, out, words, best);
+  where_rows_on(src, nsrc, rows, n, stride, out, words, best);
 }
 
 namespace {

@@ -205,6 +205,7 @@ class Device {
   std::vector<WaveOp> wave_raw_, wave_ops_;
   void exec_bus(const Icw& icw, float scale);
   void exec_where(const Icw& icw);
+  void where_rows(const WaveOp& d, int r_begin, int r_end);  // FLAG rows [r_begin, r_end) of a decoded where()
   void exec_digital(const Icw& icw);
   void exec_dnews(const Icw& icw, bool boundary);
   void exec_prop(bool boundary);
