@@ -483,9 +483,59 @@ TEST_CASE("init: planar scenes give the true motion, AmbiguousPose or 'not yet',
   INFO("planar: Ok " << ok << ", AmbiguousPose " << ambiguous << ", TooLittleParallax " << not_yet);
   CHECK(flagged == reached_planar_test);  // every plane that got that far was seen as one
   // The plane's visibility disambiguates the other motions, but a plane
-  // constrains the translation less (direction std 1-1.8 deg at 0.5 px),
-  // so max_direction_std_deg = 1 lets only the better half through.
+  // constrains the epipolar fit less (direction std 1-1.8 deg at 0.5 px),
+  // hence the wider planar_max_direction_std_deg for them.
   CHECK(ok >= 4);
+}
+
+TEST_CASE("init: a plane normal hint picks the true motion of the two a plane allows", "[bitvo][init]") {
+  // Forward towards a plane both decompositions are visible (AmbiguousPose
+  // above); the true normal as a hint must give the true motion, the twin's
+  // normal must not, and a hint near neither changes nothing.
+  const bitvo::InitOptions o;
+  const bitvo::SE3 T = make_pose(Eigen::Vector3d(0.02, 0.0, 0.01), Eigen::Vector3d(0.05, 0.05, 0.5));
+  int hinted_ok = 0;
+  for (const Structure st : {Structure::FrontoPlane, Structure::TiltedPlane}) {
+    const Eigen::Vector3d n_true =
+        st == Structure::FrontoPlane ? Eigen::Vector3d(0, 0, 1) : Eigen::Vector3d(0.4, -0.3, 1).normalized();
+    for (unsigned seed = 0; seed < 2; ++seed) {
+      const Scene s = make_scene(200, T, seed == 0 ? 0.0 : 0.5, 0.0, 70 + seed, false, st);
+      const bitvo::InitResult r = bitvo::initialize_two_view(s.xn0, s.xn1, o);
+      INFO("plane " << static_cast<int>(st) << " seed " << seed << ": " << bitvo::to_string(r.status));
+      REQUIRE(r.status == bitvo::InitStatus::AmbiguousPose);
+      REQUIRE(r.plane_normals_c0.size() == 2);
+      const double a0 = bitvo::ray_angle_deg(r.plane_normals_c0[0], n_true);
+      const double a1 = bitvo::ray_angle_deg(r.plane_normals_c0[1], n_true);
+      INFO("normals " << a0 << " and " << a1 << " deg from the truth");
+      CHECK(std::min(a0, a1) < (seed == 0 ? 0.5 : 8.0));
+      const Eigen::Vector3d twin = r.plane_normals_c0[a0 < a1 ? 1 : 0];
+
+      const bitvo::InitResult h = bitvo::initialize_two_view(s.xn0, s.xn1, o, &n_true);
+      INFO("true hint: " << bitvo::to_string(h.status));
+      CHECK((h.status == bitvo::InitStatus::Ok || h.status == bitvo::InitStatus::TooLittleParallax));
+      if (h.status == bitvo::InitStatus::Ok) {
+        ++hinted_ok;
+        CHECK(h.planar_resolved);
+        // Noise-free, exact; at 0.5 px within 3 of its own predicted sigmas
+        // (forward, the two planes' motions are only degrees apart).
+        INFO("predicted std: direction " << h.direction_std_deg << ", rotation " << h.rotation_std_deg << " deg");
+        CHECK(rot_err_rad(h.T_c0_c1.q, s.T_c0_c1.q) < (seed == 0 ? 0.01 : 3 * h.rotation_std_deg) * kDeg);
+        CHECK(dir_err_rad(h.T_c0_c1.p, s.T_c0_c1.p) < (seed == 0 ? 0.05 : 3 * h.direction_std_deg) * kDeg);
+      }
+      const bitvo::InitResult w = bitvo::initialize_two_view(s.xn0, s.xn1, o, &twin);
+      INFO("twin hint: " << bitvo::to_string(w.status));
+      if (w.status == bitvo::InitStatus::Ok) CHECK(dir_err_rad(w.T_c0_c1.p, s.T_c0_c1.p) > 3 * kDeg);
+      const Eigen::Vector3d sideways(1, 0, 0);
+      CHECK(bitvo::initialize_two_view(s.xn0, s.xn1, o, &sideways).status == bitvo::InitStatus::AmbiguousPose);
+    }
+  }
+  CHECK(hinted_ok >= 2);
+  bitvo::InitOptions b;
+  b.planar_hint_max_deg = 0;
+  CHECK_THROWS_WITH(b.validate(), Catch::Contains("planar_hint_max_deg"));
+  b = bitvo::InitOptions{};
+  b.planar_max_direction_std_deg = 0;
+  CHECK_THROWS_WITH(b.validate(), Catch::Contains("planar_max_direction_std_deg"));
 }
 
 TEST_CASE("init: deterministic, independent of cv::theRNG()", "[bitvo][init]") {

@@ -88,7 +88,7 @@ TEST_CASE("bitvo options: the listing shows the defaults the headers document") 
   const std::string s = bitvo::describe_options(bitvo::OdometryOptions{});
   REQUIRE(s.find("\nba_window = 12\n") != std::string::npos);
   REQUIRE(s.find("\nba.max_iterations = 5\n") != std::string::npos);  // OdometryOptions' own, not BAOptions' 10
-  REQUIRE(s.find("\ntrack_match.radius_px = 3\n") != std::string::npos);
+  REQUIRE(s.find("\ntrack_match.radius_px = 1.5\n") != std::string::npos);
   REQUIRE(s.find("\nmatch.ratio_test = true\n") != std::string::npos);
   REQUIRE(s.find("\ntriangulation.min_parallax_deg = 0.5\n") != std::string::npos);
   REQUIRE(s.find("\nba.linear_solver = native\n") != std::string::npos);

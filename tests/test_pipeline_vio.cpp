@@ -84,11 +84,28 @@ class FaultySource final : public pipeline::FrameSource {
 
 // One sequence of the suite under source faults, with the refit after
 // refit_outliers off-scale gated poses (0: never).
-pipeline::VioRunResult run_faulty(const char* name, const pipeline::SourceFaultOptions& so, int refit_outliers) {
+// BIT-VO as it was until 2026-12-25: map points matched within 4 px, tracks
+// within 3 px of their last position, a planar start never decided by votes.
+// Its points then slipped to neighbouring checkerboard corners, and the
+// rotation errors, off-scale poses and scale collapses that the filter's
+// defences below are tested on came from those slips (docs/bitvo.md). The
+// cases keep them.
+pipeline::VioRunOptions slipping_bitvo(pipeline::VioRunOptions o = {}) {
+  bitvo::OdometryOptions& b = o.vo.odometry;
+  b.match.radius_px = 4.0;
+  b.track_match.radius_px = 3.0;
+  b.predict_tracks = false;
+  b.planar_votes = 0;
+  b.starving_promote_on_earlier_rays = false;
+  b.init.planar_max_direction_std_deg = b.init.max_direction_std_deg;
+  return o;
+}
+
+pipeline::VioRunResult run_faulty(const char* name, const pipeline::SourceFaultOptions& so, int refit_outliers,
+                                  pipeline::VioRunOptions o = {}) {
   sim::Sequence seq = make_sequence(name);
   pipeline::SimSource sim_src(seq, name);
   pipeline::FaultySource src(sim_src, so);
-  pipeline::VioRunOptions o;
   o.scale_refit_outliers = refit_outliers;
   return pipeline::run_vio(src, o);
 }
@@ -147,17 +164,21 @@ TEST_CASE("BIT-VIO on suite F: metric, below BIT-VO, and far smoother", "[pipeli
       continue;
     }
     // At an update, the published step is the filter's motion without the
-    // correction: under 1 cm at the suite's speeds, where the filter's own
-    // step shows the jump.
-    if (step_filter.norm() > 0.01) ++jumps;
-    CHECK((b.T_w_c.p_w_b - a.T_w_c.p_w_b).norm() < 0.01);
+    // correction: under 1 cm at the suite's speeds, and under half the
+    // filter's own step where that shows a jump (over 5 mm).
+    const double step = (b.T_w_c.p_w_b - a.T_w_c.p_w_b).norm();
+    CHECK(step < 0.01);
+    if (step_filter.norm() > 0.005) {
+      ++jumps;
+      CHECK(step < 0.5 * step_filter.norm());
+    }
   }
   CHECK(decays > 1000);
   CHECK(jumps >= 3);
   double max_off = 0;
   for (const pipeline::VioFrame& f : frames)
     if (f.valid) max_off = std::max(max_off, (f.T_w_c.p_w_b - f.T_w_c_filter.p_w_b).norm());
-  INFO("largest offset " << max_off << " m, jumps over 1 cm " << jumps);
+  INFO("largest offset " << max_off << " m, jumps over 5 mm " << jumps);
   CHECK(max_off < 0.05);
 }
 
@@ -184,21 +205,20 @@ TEST_CASE("gyro-aided BIT-VO's relative poses: the translation conditioned on th
           "[pipeline][vio]") {
   // With the rotation fixed by the gyro, the points' rotation-translation
   // ambiguity is not in the translation's error: its marginal covariance
-  // claims directions some 5x (in sigma) wider than they are, with a coupling
-  // to rotation that the errors lack. Conditioned on the rotation
+  // claims directions wider than they are, with a coupling to rotation that
+  // the errors lack. Conditioned on the rotation
   // (fusion::condition_on_rotation, VioRunOptions::condition_gyro_poses) the
-  // NEES of the relative poses the filter is given is near its 2 dof: 1.41
-  // over B's 14 at the gyro-aided variance factor 8, against 0.041
-  // unconditioned (2.39 and 0.070 at factor 4; 6.59 unaided, where the gate
-  // keeps the worst out). The rotation's stays far below its 3 dof on
-  // purpose: its error is the gyro's, which the filter already holds.
+  // NEES of the relative poses the filter is given is near its 2 dof at the
+  // gyro-aided variance factor 2, and some 40x lower unconditioned. The
+  // rotation's stays far below its 3 dof on purpose: its error is the
+  // gyro's, which the filter already holds.
   pipeline::VioRunOptions o;
   o.vo.gyro_aided = true;
   REQUIRE(o.condition_gyro_poses);  // the default
-  REQUIRE(o.gyro_vo_covariance_scale == 8.0);
+  REQUIRE(o.gyro_vo_covariance_scale == 2.0);
   const pipeline::VioRunResult c = run("B", 0, o);
-  // The gyro-aided factor, not the unaided one, scales these poses: at half
-  // of it the NEES grows (not quite twice: the scale noise is added after).
+  // The gyro-aided factor, not the unaided one, scales these poses: at twice
+  // it the NEES falls to about half (the scale noise is added after).
   o.gyro_vo_covariance_scale = 4.0;
   o.vo_covariance_scale = 1000.0;
   const pipeline::VioRunResult c4 = run("B", 0, o);
@@ -211,8 +231,8 @@ TEST_CASE("gyro-aided BIT-VO's relative poses: the translation conditioned on th
                        << "; unconditioned: " << nu.poses << " poses, direction " << nu.direction
                        << "; factor 4: " << n4.poses << " poses, direction " << n4.direction);
   REQUIRE(n4.poses >= 12);
-  REQUIRE(n4.direction > 1.3 * nc.direction);
-  REQUIRE(n4.direction < 2.0 * nc.direction);
+  REQUIRE(n4.direction > 0.4 * nc.direction);
+  REQUIRE(n4.direction < 0.6 * nc.direction);
   REQUIRE(nc.poses >= 12);
   REQUIRE(nu.poses >= 12);
   REQUIRE(nc.direction > 0.8);
@@ -484,8 +504,8 @@ TEST_CASE("BIT-VIO: a moving start that its first poses refute is aligned afresh
   // refit then fits lambda against the velocity that alignment set, and the
   // run ends tens of metres off. With align_refute_poses (default 5) the
   // refit trigger, coming before 5 fused poses, realigns instead.
-  const pipeline::VioRunResult r = run("curve", 20.0);
-  pipeline::VioRunOptions never;
+  const pipeline::VioRunResult r = run("curve", 20.0, slipping_bitvo());
+  pipeline::VioRunOptions never = slipping_bitvo();
   never.align_refute_poses = 0;
   const pipeline::VioRunResult r0 = run("curve", 20.0, never);
   REQUIRE(r.bitvio_se3.has_value());
@@ -509,14 +529,16 @@ TEST_CASE("BIT-VIO: a moving start that its first poses refute is aligned afresh
 
 TEST_CASE("BIT-VIO: off-scale poses right after a moving start refute the alignment instead of refitting lambda",
           "[pipeline][vio]") {
-  // 5 s of `curve`: the filter starts aligned at 2.35 s and fuses from
-  // 2.95 s; BIT-VO's positions scaled by 0.4 from 3 s make the next poses
-  // off-scale. Before 5 fused poses that refutes the alignment (the filter
+  // 5 s of `curve`: the filter starts aligned and fuses from about 3 s;
+  // BIT-VO's positions scaled by 0.4 from 50 ms after its first fused pose
+  // make the next poses off-scale. Before 5 fused poses that refutes the alignment (the filter
   // waits for a new one); with align_refute_poses 0 it refits lambda. (The
   // 20-s case above measures the benefit; this one is short enough for the
   // sanitizer run.)
-  pipeline::VioRunOptions o;
-  o.vo_faults.scale_step_s = 3.0;
+  pipeline::VioRunOptions o = slipping_bitvo();
+  const pipeline::VioRunResult clean = run("curve", 5.0, o);
+  REQUIRE(clean.fusion_start_s > 0);
+  o.vo_faults.scale_step_s = clean.fusion_start_s + 0.05;  // within the first 5 fused poses
   o.vo_faults.scale_step_factor = 0.4;
   const pipeline::VioRunResult r = run("curve", 5.0, o);
   o.align_refute_poses = 0;
@@ -542,7 +564,7 @@ TEST_CASE("BIT-VIO: the ambiguity noise keeps BIT-VO's coupled rotation errors o
   auto run_b = [](double sigma) {
     sim::Sequence seq = make_sequence("B", 0, 2);
     pipeline::SimSource src(seq, "B");
-    pipeline::VioRunOptions o;
+    pipeline::VioRunOptions o = slipping_bitvo();
     o.ambiguity_sigma_rad = sigma;
     return pipeline::run_vio(src, o);
   };
@@ -674,7 +696,8 @@ TEST_CASE("BIT-VIO: when BIT-VO's scale collapses in a turn (suite E, 5 % black 
   pipeline::SourceFaultOptions so;
   so.corrupt_share = 0.05;
   so.corrupt_kind = pipeline::ImageCorruption::Black;
-  const pipeline::VioRunResult on = run_faulty("E", so, 3), off = run_faulty("E", so, 0);
+  const pipeline::VioRunResult on = run_faulty("E", so, 3, slipping_bitvo());
+  const pipeline::VioRunResult off = run_faulty("E", so, 0, slipping_bitvo());
   REQUIRE(on.bitvio_se3.has_value());
   REQUIRE(off.bitvio_se3.has_value());
   const double L = on.vo.path_length_m;
@@ -695,7 +718,7 @@ TEST_CASE("BIT-VIO: a refit does not strand the filter (suite F, stamp jitter)",
   pipeline::SourceFaultOptions so;
   so.frame_jitter_s = 300e-6;
   so.imu_jitter_s = 200e-6;
-  const pipeline::VioRunResult on = run_faulty("F", so, 3);
+  const pipeline::VioRunResult on = run_faulty("F", so, 3, slipping_bitvo());
   REQUIRE(on.bitvio_se3.has_value());
   const double L = on.vo.path_length_m;
   INFO("SE(3) ATE " << on.bitvio_se3->ate_trans_m.rmse << " m, path " << L << " m; refits "

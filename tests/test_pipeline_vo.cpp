@@ -58,6 +58,22 @@ TEST_CASE("BIT-VO on suite C (straight) through the emulated front end: ATE <= 3
   check_suite("C");
 }
 
+TEST_CASE("BIT-VO on suite A in the room of texture seed 2: a planar start and no slipping points, within 3 %",
+          "[pipeline][vo]") {
+  // A wall fills A's view, so the start is a plane's (decided by the normal
+  // that stays put), and its 5 cm checkerboards put alike corners 3 px
+  // apart. With the radii of before 2026-12-25 (map points within 4 px,
+  // tracks within 3 px of their last position) the points slipped from corner
+  // to corner and A ended at 7.7 % (docs/bitvo.md).
+  const pipeline::VoRunResult r = run("A", {}, 2);
+  REQUIRE(r.ate_sim3.has_value());
+  INFO("ATE " << r.ate_sim3->ate_trans_m.rmse << " m, path " << r.path_length_m << " m, lost " << r.lost << ", maps "
+              << r.maps << ", first pose after " << r.first_pose_s << " s");
+  CHECK(r.ate_sim3->ate_trans_m.rmse <= 0.03 * r.path_length_m);
+  CHECK(r.lost == 0);
+  CHECK(r.maps == 1);
+}
+
 TEST_CASE("pipeline: the same sequence gives bit-identical trajectories pipelined and on one thread", "[pipeline][vo]") {
   sim::SequenceOptions so;
   so.duration_s = 2.8;  // C starts still (0.5 s) and BIT-VO's first pose comes at 1.94 s

@@ -73,7 +73,7 @@ awk -v w="$(jget "$R" sequences.0.timing.wall_fps)" -v s="$(jget "$R" sequences.
 expect_eq "gyro_aided in the report" "$(jget "$T/j.json" gyro_aided)" true
 expect_eq "gyro_aided off by default" "$(jget "$R" gyro_aided)" false
 # Gyro-aided poses have their own variance factor.
-expect_eq "gyro-aided factor in the report" "$(jget "$T/j.json" gyro_vo_covariance_scale)" 8
+expect_eq "gyro-aided factor in the report" "$(jget "$T/j.json" gyro_vo_covariance_scale)" 2
 expect_eq "no gyro-aided factor by default" "$(jget "$R" gyro_vo_covariance_scale)" "<missing gyro_vo_covariance_scale>"
 expect_eq "factor by default" "$(jget "$R" vo_covariance_scale)" 4
 expect_eq "gyro frames = tracked - 1" "$(jget "$T/j.json" sequences.0.bitvo.gyro_frames)" \

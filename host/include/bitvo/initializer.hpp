@@ -57,6 +57,11 @@ struct InitOptions {
   // ~0.5 deg and ~0.2 deg; beyond these the motion is "not yet" known.
   double max_direction_std_deg = 1.0;
   double max_rotation_std_deg = 0.5;
+  // The direction gate when the motion is a homography's (planar_resolved):
+  // points on a plane constrain the epipolar fit the std comes from only
+  // weakly, so it reads 1.5 to 2.2 deg where the wall of suite A starts well
+  // (docs/bitvo.md). Degrees.
+  double planar_max_direction_std_deg = 2.5;
   // Epipolar RANSAC threshold on the Sampson distance, pixels. Sampson error
   // is ~N(0, sigma) for pixel noise sigma: 2 px is 4 sigma at 0.5 px, 2 sigma at 1 px.
   double ransac_threshold_px = 2.0;
@@ -85,6 +90,10 @@ struct InitOptions {
   // cameras; two distinct valid ones -> AmbiguousPose, one -> used. Fractions.
   double planar_ratio = 0.8;
   double planar_visible_ratio = 0.95;
+  // With a plane_normal_c0 hint (initialize_two_view), the valid
+  // decomposition whose normal is within this angle of it, and nearer than
+  // the other's, is used instead of AmbiguousPose. Degrees, in (0, 90).
+  double planar_hint_max_deg = 10.0;
   // Refine R, t on the inliers (Levenberg-Marquardt on the Sampson error)
   // and re-select the inliers with the refined model.
   bool refine = true;
@@ -128,6 +137,10 @@ struct InitResult {
   double homography_ratio = 0;             // fraction of the inliers a homography explains
   bool planar = false;                     // homography_ratio >= planar_ratio: the planar test ran
   bool planar_resolved = false;            // the motion is the homography's unique valid decomposition
+  // The plane normals (c0 frame, unit, towards c0) of the homography's valid
+  // decompositions, when the planar test ran; two of them make the pose
+  // ambiguous unless a plane_normal_c0 hint picks one.
+  std::vector<Eigen::Vector3d> plane_normals_c0;
   double rms_reprojection_px = 0;          // over points_c0 and both views
   // Factor applied to the unit-baseline reconstruction: points_c0 and
   // T_c0_c1.p are scale_normaliser times their |t| = 1 values, so
@@ -145,8 +158,12 @@ struct InitResult {
 // predicted accuracy and noise-relative parallax; triangulation; scale.
 // ~5-6 ms CPU for 200 matches (docs/bitvo_init.md), 0.05 ms when the
 // pre-check says "not yet".
+// plane_normal_c0: optional unit normal of the scene plane in c0, known from
+// elsewhere (bitvo::Odometry takes the one that stays put over several
+// attempts on the same reference: the twin's turns with the motion); it
+// decides between two valid decompositions of a planar scene.
 InitResult initialize_two_view(const std::vector<Eigen::Vector2d>& xn0, const std::vector<Eigen::Vector2d>& xn1,
-                               const InitOptions& o);
+                               const InitOptions& o, const Eigen::Vector3d* plane_normal_c0 = nullptr);
 
 // Cheap per-frame pre-checks (no RANSAC, O(n)).
 // Median over the finite matches of the angle between the ray of xn0 and the

@@ -39,6 +39,7 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 #include <cstdint>
+#include <optional>
 #include <vector>
 
 #include "bitvo/bundle_adjust.hpp"
@@ -58,19 +59,32 @@ struct OdometryOptions {
   // from it by Odometry (their own values are ignored).
   dataset::PinholeRadTan camera = dataset::seed_sensor_camera();
   DescriptorOptions descriptor;
+  // Both radii stay below the 3 px between the corners of the suite's 5 cm
+  // checkerboards seen from 4 m: the rotation-invariant descriptors of those
+  // corners are alike, so a wider radius lets a point slip to its neighbour
+  // whenever FAST misses it for a frame, and the slips add up to drift
+  // (with 4 and 3 px, half of suite A's points on texture seed 2 had slipped
+  // 2.4 px by the time they were mapped: docs/bitvo.md).
   MatchOptions match = [] {
     MatchOptions m;  // map-to-frame matching around the motion prior
+    m.radius_px = 2.5;  // px: the prior is within a few tenths of a pixel at 300 FPS
     m.ratio_test = true;
     m.mutual_best = true;
     return m;
   }();
-  // Frame-to-frame matching of tracks: the last position is the prediction
-  // (under a pixel of motion at 300 FPS), so a tight radius, no ratio test.
+  // Frame-to-frame matching of tracks around their predicted position (the
+  // last one moved with the tracked motion at the scene depth), so the radius
+  // only covers the corners' one-pixel jitter (integer positions); no ratio test.
   MatchOptions track_match = [] {
     MatchOptions m;
-    m.radius_px = 3.0;
+    m.radius_px = 1.5;
     return m;
   }();
+  // Tracks are looked for where the tracked motion (initialising: the image's
+  // rotation, init_flow_radius_px) moves them; false: at their last position,
+  // as until 2026-12-25 (an ablation; the tests of the filter's defences use
+  // it, with the radii of then, for the failures they need).
+  bool predict_tracks = true;
   double wide_radius_px = 12.0;        // px, retry radius when fewer than 2 min_inliers map matches
   // The depth limits of pose, triangulation and ba (min_depth, max_depth) are
   // in units of the scene depth (a power of 2 within a factor 64 of its
@@ -94,6 +108,21 @@ struct OdometryOptions {
   int max_lost_frames = 10;            // consecutive lost frames before re-initialisation, >= 1
   int init_every_frames = 3;           // frames between 5-point attempts while initialising, >= 1
   int init_max_frames = 600;           // frames before the reference frame is renewed, >= 2
+  // While initialising, the reference's tracks are predicted by the image's
+  // rotation, fitted to their unambiguous matches within this radius: the
+  // most a corner moves in a frame at the lowest frame rate served (50 FPS).
+  double init_flow_radius_px = 6.0;    // px, in [track_match.radius_px, 64]
+  // A plane seen from two views has two valid motions (InitStatus::AmbiguousPose);
+  // a wall filling the view makes it the common start. Over the attempts on one
+  // reference the true plane normal (reference camera frame) stays put while
+  // the twin's turns with the motion. An attempt's candidate normal is used
+  // (as the hint of initialize_two_view) once at least planar_votes earlier
+  // attempts with at most half its rotation-free parallax had a normal within
+  // planar_normal_tol_deg of it and both their normals beyond
+  // planar_twin_min_deg of the other candidate, and none voted the other way.
+  double planar_normal_tol_deg = 5.0;  // deg, in (0, planar_twin_min_deg)
+  double planar_twin_min_deg = 15.0;   // deg, < 90
+  int planar_votes = 3;                // >= 0; 0: never (a planar start stays AmbiguousPose)
   double new_point_min_parallax_deg = 2.0;  // deg, rotation-compensated ray angle that promotes a track
   // When the map runs short (fewer pose inliers than starving_inliers), tracks
   // are promoted from starving_parallax_deg: noisier points beat losing track.
@@ -111,8 +140,12 @@ struct OdometryOptions {
   // comes out short, and in a turn, where the map is all new points, the
   // scale shrinks. While tracking with the gyro's rotation the angle is
   // judged without the newest ray (promotion one keyframe later). Unaided,
-  // the delay starves suite A's map (8.2 % on texture seed 1: docs/bitvo.md).
+  // the delay starves suite A's map (9 % on texture seed 1: docs/bitvo.md),
+  // except at the starving angle, where the newest ray's noise is the
+  // largest share of the angle: judged without it there, suite G's map no
+  // longer shrinks by 15 % after its turn (starving_promote_on_earlier_rays).
   bool gyro_promote_on_earlier_rays = true;
+  bool starving_promote_on_earlier_rays = true;
   double kf_min_tracked_share = 0.6;   // keyframe when inliers / inliers at the last keyframe drop below, (0, 1]
   double kf_baseline_ratio = 0.05;     // keyframe when baseline / median depth exceeds, > 0
   int kf_max_frames = 20;              // keyframe at least every this many frames, >= 1
@@ -199,7 +232,10 @@ class Odometry {
     bool alive = true;
   };
   struct Track {  // an unmapped corner followed frame to frame
-    Eigen::Vector2d px, xn0, xn;
+    // px: where it is looked for next (its last match, moved with the
+    // camera's motion while tracking); xq: the same point undistorted
+    // normalised; xn0, xn: its first and last matched observation.
+    Eigen::Vector2d px, xq, xn0, xn;
     uint64_t desc = 0;
     int length = 1;
     int misses = 0;  // consecutive frames without a match
@@ -217,11 +253,22 @@ class Odometry {
   void start_reference();
   void try_initialize(FrameStats& s);
   void track(FrameStats& s);
-  int update_tracks(const std::vector<uint8_t>& used);  // returns the matches
+  // Returns the matches; T_c_cprev is this frame's camera from the last
+  // tracked one's, the tracks' last frame.
+  int update_tracks(const std::vector<uint8_t>& used, const SE3& T_c_cprev);
   // Matches tracks to the current keypoints not in `taken` (which gains the
-  // matched ones); unmatched tracks keep their last position for up to
-  // track_max_misses frames. Returns the number of matches.
-  int follow(std::vector<Track>& tracks, std::vector<uint8_t>& taken);
+  // matched ones); unmatched tracks are kept for up to track_max_misses
+  // frames. Each track is first moved by T_c_cprev at the scene depth
+  // kf_depth_, or without one by flow_rotation (else it is looked for at its
+  // last position): corners of a checkerboard a few pixels apart look alike,
+  // so a track must be looked for where it is, in a small radius. Returns the
+  // number of matches.
+  int follow(std::vector<Track>& tracks, std::vector<uint8_t>& taken, const SE3* T_c_cprev = nullptr);
+  // Without a pose (initialising): the rotation that moves the tracks (their
+  // query positions qpx, descriptors qd) onto their unambiguous matches
+  // within init_flow_radius_px, as a T_c_cprev; none with too few of them.
+  std::optional<SE3> flow_rotation(const std::vector<Track>& tracks, const std::vector<Eigen::Vector2d>& qpx,
+                                   const std::vector<uint64_t>& qd, const std::vector<Eigen::Vector2d>& train) const;
   void promote_tracks(FrameStats& s);
   void spawn_tracks(const std::vector<uint8_t>& used);
   const Keyframe* keyframe_by_id(int64_t id) const;
@@ -249,6 +296,13 @@ class Odometry {
   int64_t ref_frame_ = 0, ref_t_ns_ = 0;
   int64_t t_frame_ns_ = 0;  // stamp of the frame being processed
   InitStatus last_init_status_ = InitStatus::TooFewMatches;
+  struct PlanarAttempt {  // an AmbiguousPose attempt on the current reference
+    double parallax_deg = 0;   // InitResult::rotation_free_parallax_deg
+    Eigen::Vector3d n[2];      // the two valid plane normals, reference camera frame
+  };
+  std::vector<PlanarAttempt> planar_attempts_;
+  // The normal the earlier attempts agree on (see planar_votes), or null.
+  const Eigen::Vector3d* voted_normal(const InitResult& r) const;
   SE3 anchor_;              // pose of the next map's first camera
   double anchor_scale_;     // scene depth the next map is scaled to
   // Map.

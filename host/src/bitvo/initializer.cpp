@@ -295,9 +295,10 @@ double rotation_free_parallax(const Rays& r, const std::vector<int>& idx) {
 // Planar scene test. If a homography explains planar_ratio of the inliers,
 // the 5-point solution may be the spurious twin of the true motion, so the
 // physically valid decompositions of the homography decide: none -> keep E's
-// motion; one -> use it (*M replaced); two distinct ones -> ambiguous (false).
+// motion; one -> use it (*M replaced); two distinct ones -> the one whose
+// normal is nearest a hint within planar_hint_max_deg, else ambiguous (false).
 bool resolve_planar(Motion* M, const Rays& r, const std::vector<int>& in, const InitOptions& o, double thr,
-                    InitResult* res) {
+                    const Eigen::Vector3d* hint, InitResult* res) {
   std::vector<cv::Point2d> p0, p1;
   for (int i : in) {
     p0.emplace_back(r.m0[static_cast<size_t>(i)].x(), r.m0[static_cast<size_t>(i)].y());
@@ -349,9 +350,18 @@ bool resolve_planar(Motion* M, const Rays& r, const std::vector<int>& in, const 
     if (count_in_front(C, r, hin) < o.planar_visible_ratio * static_cast<double>(hin.size())) continue;
     bool dup = false;
     for (const Motion& v : valid) dup = dup || same_motion(v, C);
-    if (!dup) valid.push_back(C);
+    if (dup) continue;
+    valid.push_back(C);
+    res->plane_normals_c0.push_back(to_eigen_vec(ns[s]).normalized());
   }
-  if (valid.size() >= 2) return false;
+  if (valid.size() >= 2) {
+    if (!hint || valid.size() != 2) return false;
+    const double a0 = ray_angle_deg(*hint, res->plane_normals_c0[0]);
+    const double a1 = ray_angle_deg(*hint, res->plane_normals_c0[1]);
+    const size_t k = a0 <= a1 ? 0 : 1;
+    if (std::min(a0, a1) > o.planar_hint_max_deg || a0 == a1) return false;
+    valid = {valid[k]};
+  }
   if (valid.size() == 1) {
     *M = valid[0];
     res->planar_resolved = true;
@@ -372,6 +382,7 @@ void InitOptions::validate() const {
           "min_rotation_free_parallax_noise_ratio", "must be >= 0");
   require(max_direction_std_deg > 0, "max_direction_std_deg", "must be > 0 degrees");
   require(max_rotation_std_deg > 0, "max_rotation_std_deg", "must be > 0 degrees");
+  require(planar_max_direction_std_deg > 0, "planar_max_direction_std_deg", "must be > 0 degrees");
   require(std::isfinite(ransac_threshold_px) && ransac_threshold_px > 0, "ransac_threshold_px", "must be > 0 pixels");
   require(ransac_confidence > 0 && ransac_confidence < 1, "ransac_confidence", "must be in (0, 1)");
   require(ransac_max_iterations >= 1, "ransac_max_iterations", "must be >= 1");
@@ -384,6 +395,7 @@ void InitOptions::validate() const {
   require(max_pose_ambiguity >= 0 && max_pose_ambiguity <= 1, "max_pose_ambiguity", "must be in [0, 1]");
   require(planar_ratio > 0 && planar_ratio <= 1, "planar_ratio", "must be in (0, 1]");
   require(planar_visible_ratio > 0 && planar_visible_ratio <= 1, "planar_visible_ratio", "must be in (0, 1]");
+  require(planar_hint_max_deg > 0 && planar_hint_max_deg < 90, "planar_hint_max_deg", "must be in (0, 90) degrees");
   require(std::isfinite(fx) && fx > 0, "fx", "must be > 0 pixels");
   require(std::isfinite(fy) && fy > 0, "fy", "must be > 0 pixels");
   require(scale == ScaleNormalisation::MedianDepth || scale == ScaleNormalisation::Baseline, "scale",
@@ -423,7 +435,7 @@ double rotation_free_parallax_deg(const std::vector<Eigen::Vector2d>& xn0, const
 }
 
 InitResult initialize_two_view(const std::vector<Eigen::Vector2d>& xn0, const std::vector<Eigen::Vector2d>& xn1,
-                               const InitOptions& o) {
+                               const InitOptions& o, const Eigen::Vector3d* plane_normal_c0) {
   o.validate();
   InitResult res;
   if (xn0.size() != xn1.size()) {
@@ -526,7 +538,7 @@ InitResult initialize_two_view(const std::vector<Eigen::Vector2d>& xn0, const st
                      (motion.R - cand[best].R).norm() < 1e-9 && motion.t.dot(cand[best].t) > 0.999;
 
   // 5. Planar scene: the homography's decompositions decide (may replace the motion).
-  if (!resolve_planar(&motion, r, in, o, thr, &res)) {
+  if (!resolve_planar(&motion, r, in, o, thr, plane_normal_c0, &res)) {
     res.status = InitStatus::AmbiguousPose;
     return res;
   }
@@ -571,7 +583,8 @@ InitResult initialize_two_view(const std::vector<Eigen::Vector2d>& xn0, const st
   //    (pure rotation leaves ~1.7 sigma of it).
   motion_std(motion, r, in, f, &res);
   const double rotation_free_px = res.rotation_free_parallax_deg / kRadToDeg * f;
-  if (!(res.direction_std_deg <= o.max_direction_std_deg) || !(res.rotation_std_deg <= o.max_rotation_std_deg) ||
+  const double max_direction_std_deg = res.planar_resolved ? o.planar_max_direction_std_deg : o.max_direction_std_deg;
+  if (!(res.direction_std_deg <= max_direction_std_deg) || !(res.rotation_std_deg <= o.max_rotation_std_deg) ||
       rotation_free_px < o.min_rotation_free_parallax_noise_ratio * res.noise_px) {
     res.status = InitStatus::TooLittleParallax;
     return res;

@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <optional>
 #include <stdexcept>
 #include <string>
 
@@ -19,6 +20,8 @@ constexpr double kMaskOut = std::numeric_limits<double>::quiet_NaN();  // matche
 // solvers' rounding, which this tracker amplifies (with 16, 60 s of `curve`
 // at 50 FPS lost track after a change at 28 s; with 64 it keeps its map).
 constexpr double kUnitBand = 64;
+// Unambiguous wide matches needed to fit the image's rotation while initialising (flow_rotation).
+constexpr int kMinFlowMatches = 20;
 
 bool finite_cov(const Eigen::Matrix<double, 6, 6>& c) { return c.allFinite() && c.diagonal().minCoeff() > 0; }
 
@@ -47,6 +50,12 @@ void OdometryOptions::validate() const {
   need(first_map_depth > 0 && std::isfinite(first_map_depth), "first_map_depth must be > 0");
   need(init_every_frames >= 1, "init_every_frames must be >= 1");
   need(init_max_frames >= 2, "init_max_frames must be >= 2");
+  need(init_flow_radius_px >= track_match.radius_px && init_flow_radius_px <= 64,
+       "init_flow_radius_px must be in [track_match.radius_px, 64]");
+  need(planar_twin_min_deg > 0 && planar_twin_min_deg < 90, "planar_twin_min_deg must be in (0, 90)");
+  need(planar_normal_tol_deg > 0 && planar_normal_tol_deg < planar_twin_min_deg,
+       "planar_normal_tol_deg must be in (0, planar_twin_min_deg)");
+  need(planar_votes >= 0, "planar_votes must be >= 0");
   need(new_point_min_parallax_deg > 0 && new_point_min_parallax_deg < 90, "new_point_min_parallax_deg must be in (0, 90)");
   need(starving_inliers >= min_inliers, "starving_inliers must be >= min_inliers");
   need(starving_parallax_deg > 0 && starving_parallax_deg <= new_point_min_parallax_deg,
@@ -174,13 +183,32 @@ void Odometry::start_reference() {
   for (size_t i = 0; i < kp_px_.size(); ++i) {
     Track t;
     t.px = kp_px_[i];
-    t.xn0 = t.xn = kp_xn_[i];
+    t.xq = t.xn0 = t.xn = kp_xn_[i];
     t.desc = kp_desc_[i];
     t.kp = static_cast<int>(i);
     ref_tracks_.push_back(t);
   }
   ref_frame_ = frame_;
   ref_t_ns_ = t_frame_ns_;
+  planar_attempts_.clear();
+}
+
+const Eigen::Vector3d* Odometry::voted_normal(const InitResult& r) const {
+  const auto angle_to = [](const Eigen::Vector3d& n, const PlanarAttempt& a) {
+    return std::min(ray_angle_deg(n, a.n[0]), ray_angle_deg(n, a.n[1]));
+  };
+  int votes[2] = {0, 0};
+  for (const PlanarAttempt& a : planar_attempts_) {
+    if (a.parallax_deg > 0.5 * r.rotation_free_parallax_deg) continue;
+    for (int i = 0; i < 2; ++i)
+      if (angle_to(r.plane_normals_c0[static_cast<size_t>(i)], a) < opt_.planar_normal_tol_deg &&
+          angle_to(r.plane_normals_c0[static_cast<size_t>(1 - i)], a) > opt_.planar_twin_min_deg)
+        ++votes[i];
+  }
+  for (int i = 0; i < 2; ++i)
+    if (opt_.planar_votes > 0 && votes[i] >= opt_.planar_votes && votes[1 - i] == 0)
+      return &r.plane_normals_c0[static_cast<size_t>(i)];
+  return nullptr;
 }
 
 void Odometry::try_initialize(FrameStats& s) {
@@ -207,7 +235,14 @@ void Odometry::try_initialize(FrameStats& s) {
     xn0.push_back(ref_tracks_[i].xn0);
     xn1.push_back(ref_tracks_[i].xn);
   }
-  const InitResult r = initialize_two_view(xn0, xn1, opt_.init);
+  InitResult r = initialize_two_view(xn0, xn1, opt_.init);
+  if (r.status == InitStatus::AmbiguousPose && r.plane_normals_c0.size() == 2) {
+    planar_attempts_.push_back({r.rotation_free_parallax_deg, {r.plane_normals_c0[0], r.plane_normals_c0[1]}});
+    if (const Eigen::Vector3d* n = voted_normal(r)) {
+      const Eigen::Vector3d hint = *n;
+      r = initialize_two_view(xn0, xn1, opt_.init, &hint);
+    }
+  }
   s.init_status = last_init_status_ = r.status;
   if (r.status != InitStatus::Ok) return;
 
@@ -351,9 +386,10 @@ void Odometry::track(FrameStats& s) {
     v_trans_ = d.p / dt;
     have_velocity_ = true;
   }
+  const SE3 T_c_cprev = pr.T_v_c.inverse() * T_last_;
   set_last_pose(pr.T_v_c);
 
-  s.track_matches = update_tracks(used);
+  s.track_matches = update_tracks(used, T_c_cprev);
 
   const double share = inliers_at_kf_ > 0 ? static_cast<double>(pr.inliers) / inliers_at_kf_ : 0.0;
   const double baseline = (pr.T_v_c.p - kfs_.back().T_v_c.p).norm() / kf_depth_;
@@ -383,17 +419,47 @@ void Odometry::drop_map() {
   kfs_.clear();
 }
 
-int Odometry::follow(std::vector<Track>& tracks, std::vector<uint8_t>& taken) {
+std::optional<SE3> Odometry::flow_rotation(const std::vector<Track>& tracks, const std::vector<Eigen::Vector2d>& qpx,
+                                           const std::vector<uint64_t>& qd,
+                                           const std::vector<Eigen::Vector2d>& train) const {
+  MatchOptions wide = opt_.track_match;
+  wide.radius_px = opt_.init_flow_radius_px;
+  wide.ratio_test = true;  // only the unambiguous matches say how the image moved
+  wide.mutual_best = true;
+  const std::vector<Match> m = match_in_radius(qpx, qd, train, kp_desc_, wide);
+  if (static_cast<int>(m.size()) < kMinFlowMatches) return std::nullopt;
+  std::vector<Eigen::Vector2d> from, to;
+  for (const Match& x : m) {
+    from.push_back(tracks[static_cast<size_t>(x.query)].xq);
+    to.push_back(kp_xn_[static_cast<size_t>(x.train)]);
+  }
+  // fit_rotation_only gives q_prev_cur (ray_prev = q * ray_cur); the tracks move by its inverse.
+  return SE3{fit_rotation_only(from, to).conjugate(), Eigen::Vector3d::Zero()};
+}
+
+int Odometry::follow(std::vector<Track>& tracks, std::vector<uint8_t>& taken, const SE3* T_c_cprev) {
   std::vector<Eigen::Vector2d> train = kp_px_;
   for (size_t i = 0; i < train.size(); ++i)
     if (taken[i]) train[i] = Eigen::Vector2d(kMaskOut, kMaskOut);
-  std::vector<Eigen::Vector2d> qpx;
-  std::vector<uint64_t> qd;
-  qpx.reserve(tracks.size());
-  qd.reserve(tracks.size());
-  for (const Track& t : tracks) {
-    qpx.push_back(t.px);
-    qd.push_back(t.desc);
+  std::vector<Eigen::Vector2d> qpx(tracks.size());
+  std::vector<uint64_t> qd(tracks.size());
+  for (size_t i = 0; i < tracks.size(); ++i) {
+    qpx[i] = tracks[i].px;
+    qd[i] = tracks[i].desc;
+  }
+  std::optional<SE3> move;
+  if (opt_.predict_tracks) move = T_c_cprev ? std::optional<SE3>(*T_c_cprev) : flow_rotation(tracks, qpx, qd, train);
+  if (move) {
+    const double z = kf_depth_;  // a track's own depth is unknown; a rotation moves every depth alike
+    for (size_t i = 0; i < tracks.size(); ++i) {
+      Track& t = tracks[i];
+      const Eigen::Vector3d X = *move * Eigen::Vector3d(z * t.xq.x(), z * t.xq.y(), z);
+      Eigen::Vector2d uv;
+      if (X.z() > 0 && opt_.camera.project(X, &uv)) {
+        qpx[i] = t.px = uv;
+        t.xq = X.head<2>() / X.z();
+      }
+    }
   }
   const std::vector<Match> m = match_in_radius(qpx, qd, train, kp_desc_, opt_.track_match);
   std::vector<int> hit(tracks.size(), -1);
@@ -410,7 +476,7 @@ int Odometry::follow(std::vector<Track>& tracks, std::vector<uint8_t>& taken) {
       continue;
     }
     t.px = kp_px_[static_cast<size_t>(k)];
-    t.xn = kp_xn_[static_cast<size_t>(k)];
+    t.xq = t.xn = kp_xn_[static_cast<size_t>(k)];
     t.desc = kp_desc_[static_cast<size_t>(k)];
     t.kp = k;
     t.misses = 0;
@@ -422,10 +488,10 @@ int Odometry::follow(std::vector<Track>& tracks, std::vector<uint8_t>& taken) {
   return static_cast<int>(m.size());
 }
 
-int Odometry::update_tracks(const std::vector<uint8_t>& used) {
+int Odometry::update_tracks(const std::vector<uint8_t>& used, const SE3& T_c_cprev) {
   // Frame-to-frame matching of the unmapped tracks against the keypoints no map point took.
   kp_taken_ = used;
-  return follow(tracks_, kp_taken_);
+  return follow(tracks_, kp_taken_, &T_c_cprev);
 }
 
 void Odometry::spawn_tracks(const std::vector<uint8_t>& taken) {
@@ -435,7 +501,7 @@ void Odometry::spawn_tracks(const std::vector<uint8_t>& taken) {
     if (taken[i]) continue;
     Track t;
     t.px = kp_px_[i];
-    t.xn0 = t.xn = kp_xn_[i];
+    t.xq = t.xn0 = t.xn = kp_xn_[i];
     t.desc = kp_desc_[i];
     t.kp = static_cast<int>(i);
     t.kf_obs.emplace_back(kf, kp_xn_[i]);
@@ -460,8 +526,10 @@ void Odometry::promote_tracks(FrameStats& s) {
   const int64_t oldest = kfs_.front().id;
   for (Track& t : tracks_) std::erase_if(t.kf_obs, [oldest](const auto& o) { return o.first < oldest; });
   const double starving_deg = s.gyro_prior ? opt_.gyro_starving_parallax_deg : opt_.starving_parallax_deg;
-  const bool earlier_rays = s.gyro_prior && opt_.gyro_promote_on_earlier_rays;
-  const double min_deg = s.inliers < opt_.starving_inliers ? starving_deg : opt_.new_point_min_parallax_deg;
+  const bool starving = s.inliers < opt_.starving_inliers;
+  const bool earlier_rays = (s.gyro_prior && opt_.gyro_promote_on_earlier_rays) ||
+                            (starving && opt_.starving_promote_on_earlier_rays);
+  const double min_deg = starving ? starving_deg : opt_.new_point_min_parallax_deg;
   const double cos_min = std::cos(min_deg * kDeg);
   const double u = unit_;
   std::vector<Track> keep;

@@ -113,11 +113,11 @@ struct VioRunOptions {
   double vo_covariance_scale = 4.0;    // > 0
   // The factor for a gyro-aided pose (FrameStats::gyro_prior; its
   // translation conditioned on the gyro's rotation, condition_gyro_poses).
-  // Its NEES is near its dof at 4, yet 8 fused better over six seed pairs,
-  // with and without turn-on IMU biases, and on the real-IMU sequence:
-  // successive intervals' scale errors share their sign, which white noise
-  // per pose does not model (docs/results.md, "Gyro-aided BIT-VO").
-  double gyro_vo_covariance_scale = 8.0;  // > 0
+  // Since BIT-VO's points stopped slipping to neighbouring corners
+  // (2026-12-25) its relative poses' NEES is near their dof at 2 (it was at
+  // 4, and 8 fused best then); 2, 4 and 8 now fuse alike over three texture
+  // seeds (docs/results.md, "Gyro-aided BIT-VO").
+  double gyro_vo_covariance_scale = 2.0;  // > 0
   // Relative mode: BIT-VO's covariance holds its map fixed, so it misses
   // the map's scale error, which wanders from one interval to the next.
   // Each relative translation p_z gets a scale error of this relative sigma
