@@ -11,7 +11,8 @@
 //     (bitvo/matcher.hpp); a wider radius is tried when too few match.
 //  3. Tracking: the Huber-robust pose of the matched points with its 6x6
 //     covariance (bitvo/pose_optimizer.hpp).
-//  4. Frame-to-frame tracks of the corners that match no map point. Tracks
+//  4. Frame-to-frame tracks of the corners that match no map point, looked
+//     for where the tracked motion moves them (predict_tracks). Tracks
 //     start at keyframes and record their position at every keyframe they
 //     pass; once the rays at the first and the latest keyframe are far
 //     enough apart (rotation compensated), the track is triangulated over
@@ -22,8 +23,10 @@
 //     small local bundle adjustment (bitvo/bundle_adjust.hpp) over the last
 //     keyframes (the oldest two held fixed: gauge and scale), and points
 //     that keep failing are culled.
-// Initialisation tracks the corners of a reference frame until the 5-point
-// algorithm (bitvo/initializer.hpp) accepts the two views. After
+// Initialisation tracks the corners of a reference frame (moved by the
+// image's rotation) until the 5-point algorithm (bitvo/initializer.hpp)
+// accepts the two views; a plane's two motions are told apart by the normal
+// that stays put over the attempts (planar_votes). After
 // `max_lost_frames` frames without a pose, the map is dropped and BIT-VO
 // re-initialises; the new map is anchored where the motion model puts the
 // new reference frame and scaled to the scene depth seen from there, so the
