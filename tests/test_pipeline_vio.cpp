@@ -82,10 +82,9 @@ class FaultySource final : public pipeline::FrameSource {
   size_t index_ = 0;
 };
 
-// One sequence of the suite under source faults, with the refit after
-// refit_outliers off-scale gated poses (0: never).
 // BIT-VO as it was until 2026-12-25: map points matched within 4 px, tracks
-// within 3 px of their last position, a planar start never decided by votes.
+// within 3 px of their last position, a planar start never decided by votes,
+// starving promotions on the newest ray.
 // Its points then slipped to neighbouring checkerboard corners, and the
 // rotation errors, off-scale poses and scale collapses that the filter's
 // defences below are tested on came from those slips (docs/bitvo.md). The
@@ -101,6 +100,8 @@ pipeline::VioRunOptions slipping_bitvo(pipeline::VioRunOptions o = {}) {
   return o;
 }
 
+// One sequence of the suite under source faults, with the refit after
+// refit_outliers off-scale gated poses (0: never).
 pipeline::VioRunResult run_faulty(const char* name, const pipeline::SourceFaultOptions& so, int refit_outliers,
                                   pipeline::VioRunOptions o = {}) {
   sim::Sequence seq = make_sequence(name);
