@@ -137,7 +137,7 @@ struct InitResult {
   double homography_ratio = 0;             // fraction of the inliers a homography explains
   bool planar = false;                     // homography_ratio >= planar_ratio: the planar test ran
   bool planar_resolved = false;            // the motion is the homography's unique valid decomposition
-  // The plane normals (c0 frame, unit, towards c0) of the homography's valid
+  // The plane normals (c0 frame, unit, away from c0: n . X > 0 on the plane) of the homography's valid
   // decompositions, when the planar test ran; two of them make the pose
   // ambiguous unless a plane_normal_c0 hint picks one.
   std::vector<Eigen::Vector3d> plane_normals_c0;

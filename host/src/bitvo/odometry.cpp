@@ -238,7 +238,7 @@ void Odometry::try_initialize(FrameStats& s) {
   InitResult r = initialize_two_view(xn0, xn1, opt_.init);
   if (r.status == InitStatus::AmbiguousPose && r.plane_normals_c0.size() == 2) {
     planar_attempts_.push_back({r.rotation_free_parallax_deg, {r.plane_normals_c0[0], r.plane_normals_c0[1]}});
-    if (const Eigen::Vector3d* n = voted_normal(r)) {
+    if (const Eigen::Vector3d* n = voted_normal(r)) {  // a second attempt, only while a vote holds
       const Eigen::Vector3d hint = *n;
       r = initialize_two_view(xn0, xn1, opt_.init, &hint);
     }
