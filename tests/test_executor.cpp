@@ -5,6 +5,7 @@
 // (threads = 2) and the scalar reference.
 #include <catch2/catch.hpp>
 
+#include <map>
 #include <random>
 
 #include "exec_analog.hpp"
@@ -65,11 +66,11 @@ fpsp::Program random_macros(std::mt19937& rng, int n) {
   using namespace fpsp::regs;
   const Reg regs[] = {A, B, C, D, E, F};
   const fpsp::Dir dirs[] = {east, west, north, south};
-  std::uniform_int_distribution<int> pick(0, 5), pick_dir(0, 3), pick_m(0, 10);
+  std::uniform_int_distribution<int> pick(0, 5), pick_dir(0, 3), pick_m(0, 11);
   fpsp::Kernel k("macros");
   int made = 0;
   while (made < n) {
-    const Reg y = regs[pick(rng)], x0 = regs[pick(rng)], x1 = regs[pick(rng)];
+    const Reg y = regs[pick(rng)], x0 = regs[pick(rng)], x1 = regs[pick(rng)], x2 = regs[pick(rng)];
     const fpsp::Dir d1 = dirs[pick_dir(rng)], d2 = dirs[pick_dir(rng)];
     try {
       switch (pick_m(rng)) {
@@ -83,6 +84,7 @@ fpsp::Program random_macros(std::mt19937& rng, int n) {
         case 7: k.sub2x(y, x0, d1, d2, x1); break;
         case 8: k.get_image(y, x0); break;
         case 9: k.divq(y, x0); break;
+        case 10: k.add(y, x0, x1, x2); break;  // a third source: the fused sum's order matters
         default: k.bus(NEWS, x0); break;  // leaves NEWS live for the next macro's pair
       }
       ++made;
@@ -169,38 +171,55 @@ TEST_CASE("executor: a value overwritten only under a partial FLAG is still stor
 }
 
 TEST_CASE("executor: a fused pair adds its sources in program order", "[executor]") {
-  // bus(E, NEWS); bus(NEWS, C, D, E): the second reads E as its third
-  // source. In order that is (C + D) + E; a fused pass that added E first,
-  // E + (C + D), rounds differently (found by fuzz_kernel_text).
+  // bus(E, NEWS); bus(NEWS, x, y, z) with E among x, y, z. In order the sum is
+  // (x + y) + z; other associations round differently. Both were fuzz_kernel_text
+  // findings: a fused pass that added a third-source E first, E + (C + D), and
+  // one that added a first-source E to the sum of the others, E + (C + D) for
+  // (E + C) + D. The first ICW reads NEWS in the last case, so the pass takes
+  // its blocked path; 70 columns leave a tail after the blocks of 16.
   using namespace fpsp::regs;
-  const fpsp::Program p = fpsp::record("third_source", [](fpsp::Kernel& k) {
-    k.bus(E, NEWS);
-    k.bus(NEWS, C, D, E);
-    k.bus(F, NEWS);
-  });
-  std::mt19937 rng(5);
-  std::uniform_real_distribution<float> u(-40, 40);  // sums stay inside the analog range
-  fpsp::DeviceOptions o;
-  o.rows = 64;
-  o.cols = 64;
-  fpsp::Device dev(o);
-  for (Reg r : {C, D, NEWS}) {
-    std::vector<float> v(64 * 64);
-    for (auto& x : v) x = u(rng);
-    dev.set_analog(r, v);
+  struct Case {
+    const char* name;
+    Reg x, y, z;
+  };
+  for (const Case& cs : {Case{"third", C, D, E}, Case{"first", E, C, D}, Case{"second", C, E, D}}) {
+    for (const bool reads_ahead : {false, true}) {
+      const fpsp::Program p = fpsp::record(cs.name, [&](fpsp::Kernel& k) {
+        if (reads_ahead) k.bus(E, NEWS);  // the first ICW reads NEWS, which the second writes
+        else k.bus(E, A);
+        k.bus(NEWS, cs.x, cs.y, cs.z);
+        k.bus(F, NEWS);
+      });
+      std::mt19937 rng(5);
+      std::uniform_real_distribution<float> u(-40, 40);  // sums stay inside the analog range
+      fpsp::DeviceOptions o;
+      o.rows = 64;
+      o.cols = 70;
+      fpsp::Device dev(o);
+      for (Reg r : {A, C, D, NEWS}) {
+        std::vector<float> v(64 * 70);
+        for (auto& x : v) x = u(rng);
+        dev.set_analog(r, v);
+      }
+      std::map<Reg, std::vector<float>> in;
+      for (Reg r : {A, C, D, NEWS}) in[r] = dev.analog(r);
+      in[E] = in[reads_ahead ? NEWS : A];
+      for (float& v : in[E]) v = -v;  // what bus(E, ...) leaves in E
+      const auto at = [&](Reg r, size_t i) { return in.at(r)[i]; };
+      dev.run(p);
+      const auto f = dev.analog(F);
+      int order_matters = 0;
+      INFO(cs.name << " source is E; first ICW reads NEWS: " << reads_ahead << "\n" << fpsp::disassemble(p));
+      for (size_t i = 0; i < f.size(); ++i) {
+        const float x = at(cs.x, i), y = at(cs.y, i), z = at(cs.z, i);
+        REQUIRE(f[i] == (x + y) + z);
+        order_matters += (x + (y + z)) != (x + y) + z;
+      }
+      // The inputs are such that the association changes some sums (else this
+      // test could not tell the orders apart).
+      REQUIRE(order_matters > 0);
+    }
   }
-  const auto c = dev.analog(C), d = dev.analog(D), n0 = dev.analog(NEWS);
-  dev.run(p);
-  const auto f = dev.analog(F);
-  int order_matters = 0;
-  for (size_t i = 0; i < f.size(); ++i) {
-    const float e = -n0[i];
-    REQUIRE(f[i] == (c[i] + d[i]) + e);
-    order_matters += ((c[i] + e) + d[i]) != (c[i] + d[i]) + e;
-  }
-  // The inputs are such that the association changes some sums (else this
-  // test could not tell the orders apart).
-  REQUIRE(order_matters > 0);
 }
 
 TEST_CASE("executor: where() sets the same bits on every instruction set the CPU has", "[executor]") {

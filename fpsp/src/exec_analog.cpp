@@ -24,6 +24,17 @@ template <int N>
   return acc;
 }
 
+// acc + s[0][c] + s[1][c] + ..., added left to right: a fused pair must sum
+// P first and then the other sources one by one, as the in-order ICW does
+// ((P + s0) + s1, not P + (s0 + s1), which rounds differently).
+template <int N>
+[[gnu::always_inline]] inline float sum_onto(float acc, const float* const* s, long c) {
+  if constexpr (N > 0) acc += s[0][c];
+  if constexpr (N > 1) acc += s[1][c];
+  if constexpr (N > 2) acc += s[2][c];
+  return acc;
+}
+
 template <int N>
 [[gnu::always_inline]] inline void one_row(float* __restrict d, const float* const* s, int cols, float k, float lo,
                                            float hi) {
@@ -59,7 +70,7 @@ template <int N1, int N2, bool StoreT>
   }
   for (; c < cols; ++c) {
     const float tv = clampf(k1 * sum_at<N1>(s1, c), lo, hi);
-    const float yv = clampf(k2 * (tv + sum_at<N2>(s2, c)), lo, hi);
+    const float yv = clampf(k2 * sum_onto<N2>(tv, s2, c), lo, hi);
     if constexpr (StoreT) t[c] = tv;
     y[c] = yv;
   }
@@ -72,7 +83,7 @@ template <int N1, int N2, bool StoreT>
   for (int c = 0; c < cols; ++c) {
     const float tv = clampf(k1 * sum_at<N1>(s1, c), lo, hi);
     if constexpr (StoreT) t[c] = tv;
-    y[c] = clampf(k2 * (tv + sum_at<N2>(s2, c)), lo, hi);
+    y[c] = clampf(k2 * sum_onto<N2>(tv, s2, c), lo, hi);
   }
 }
 
