@@ -13,6 +13,7 @@
 #include <fstream>
 #include <functional>
 #include <initializer_list>
+#include <random>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core.hpp>
 #include <string>
@@ -184,6 +185,42 @@ TEST_CASE("EuRoC V1_01 head: image list, streamed frames and calibration", "[dat
   CHECK(seq2.mav0 == seq.mav0);
 }
 
+TEST_CASE("IMU noise: measured from successive differences against a known density", "[dataset]") {
+  // 200 Hz samples: white noise of known density on a slow motion (a
+  // sinusoid whose change per sample is well below the noise), plus a few
+  // spikes the robust spread must ignore.
+  constexpr double rate = 200.0, gyro_n = 2.5e-3, acc_n = 7e-2;  // densities per sqrt(Hz)
+  std::mt19937 rng(17);
+  std::normal_distribution<double> g(0.0, 1.0);
+  std::vector<dataset::ImuSample> imu(20000);
+  for (size_t i = 0; i < imu.size(); ++i) {
+    const double t = static_cast<double>(i) / rate;
+    imu[i].t_ns = static_cast<int64_t>(i) * 5'000'000;
+    for (int k = 0; k < 3; ++k) {
+      imu[i].gyro_rad_s[k] = 0.3 * std::sin(0.5 * t + k) + gyro_n * std::sqrt(rate) * g(rng);
+      imu[i].accel_m_s2[k] = 9.81 * (k == 2) + 0.5 * std::sin(0.7 * t + k) + acc_n * std::sqrt(rate) * g(rng);
+    }
+    if (i % 997 == 0) imu[i].accel_m_s2[0] += 50.0;  // spikes: 20 of 20,000
+  }
+  const dataset::MeasuredImuNoise m = dataset::measure_imu_noise(imu);
+  CHECK(m.gyro_noise_density == Approx(gyro_n).epsilon(0.03));
+  CHECK(m.accel_noise_density == Approx(acc_n).epsilon(0.03));
+  // The floor raises only what is below the measurement.
+  dataset::ImuNoise stated = dataset::default_imu_noise(imu);
+  CHECK(stated.rate_hz == Approx(rate));
+  stated.gyro_noise_density = 1e-2;  // above the measurement: kept
+  const dataset::ImuNoise n = dataset::at_least_measured(stated, imu);
+  CHECK(n.gyro_noise_density == 1e-2);
+  CHECK(n.accel_noise_density == m.accel_noise_density);  // the datasheet's 2e-3 raised
+  CHECK(n.accel_random_walk == stated.accel_random_walk);
+  CHECK(n.gyro_random_walk == stated.gyro_random_walk);
+  CHECK(n.rate_hz == stated.rate_hz);
+  // Too few samples: nothing measured, nothing raised.
+  const std::vector<dataset::ImuSample> two(imu.begin(), imu.begin() + 2);
+  CHECK(dataset::measure_imu_noise(two).accel_noise_density == 0);
+  CHECK(dataset::at_least_measured(stated, two).accel_noise_density == stated.accel_noise_density);
+}
+
 TEST_CASE("EuRoC V1_02 excerpt: IMU and gt0 ground truth", "[dataset]") {
   const fs::path root = euroc_dir("V1_02_medium_imu_gt");
   const dataset::EurocSequence seq = dataset::read_euroc(root);
@@ -208,6 +245,11 @@ TEST_CASE("EuRoC V1_02 excerpt: IMU and gt0 ground truth", "[dataset]") {
   CHECK(rate == Approx(200.0).margin(0.5));
   // Still at the start: the specific force is about g.
   CHECK(imu[0].accel_m_s2.norm() == Approx(9.81).margin(0.3));
+  // The flight's vibration, measured: far above the ADIS16448 datasheet's
+  // white noise (gyro 1.7e-4, accel 2e-3), as the rotors shake the IMU.
+  const dataset::MeasuredImuNoise vib = dataset::measure_imu_noise(imu);
+  CHECK(vib.gyro_noise_density == Approx(2.57e-3).epsilon(0.02));
+  CHECK(vib.accel_noise_density == Approx(7.27e-2).epsilon(0.02));
 
   // Ground truth from gt0/.
   CHECK(seq.ground_truth_file.parent_path().filename() == "gt0");

@@ -622,6 +622,37 @@ TEST_CASE("BIT-VIO: the same sequence gives bit-identical trajectories pipelined
   }
 }
 
+TEST_CASE("BIT-VIO: imu_noise replaces the source's IMU noise in the filter", "[pipeline][vio]") {
+  sim::Sequence seq = make_sequence("D", 3.0);
+  pipeline::SimSource src(seq, "D");
+  const fusion::ImuNoiseParams own = src.imu()->noise;
+  pipeline::VioRunOptions same, wider;
+  same.imu_noise = own;  // the source's own: the same run to the bit
+  wider.imu_noise = own;
+  wider.imu_noise->acc_noise_density *= 10;
+  wider.imu_noise->gyro_noise_density *= 10;
+  const pipeline::VioRunResult a = run("D", 3.0), b = run("D", 3.0, same), c = run("D", 3.0, wider);
+  REQUIRE(a.updates > 0);
+  REQUIRE(a.bitvio.size() == b.bitvio.size());
+  for (size_t i = 0; i < a.bitvio.size(); ++i) REQUIRE(a.bitvio[i].p_w_b == b.bitvio[i].p_w_b);
+  // Ten times the white noise: the IMU-only prediction widens, so each
+  // relative pose weighs more against it and the mean NIS falls.
+  REQUIRE(c.updates > 0);
+  CHECK(c.mean_nis < a.mean_nis);
+  bool differs = a.bitvio.size() != c.bitvio.size();
+  for (size_t i = 0; i < std::min(a.bitvio.size(), c.bitvio.size()) && !differs; ++i)
+    differs = a.bitvio[i].p_w_b != c.bitvio[i].p_w_b;
+  CHECK(differs);
+  // Bad values are refused naming the option and the field.
+  pipeline::VioRunOptions bad;
+  bad.imu_noise = own;
+  bad.imu_noise->gyro_noise_density = 0;
+  CHECK_THROWS_WITH(bad.validate(), Catch::Contains("imu_noise") && Catch::Contains("gyro_noise_density"));
+  bad.imu_noise = own;
+  bad.imu_noise->acc_random_walk = std::numeric_limits<double>::quiet_NaN();
+  CHECK_THROWS_WITH(bad.validate(), Catch::Contains("imu_noise") && Catch::Contains("acc_random_walk"));
+}
+
 TEST_CASE("BIT-VIO: VO poses that arrive late are fused at their own time", "[pipeline][vio][latency]") {
   // vo_latency_s: each pose reaches the filter 250 ms (75 frames) after its
   // frame, longer than the relative interval (0.2 s). The filter applies it

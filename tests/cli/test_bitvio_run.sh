@@ -105,11 +105,21 @@ run "$BITVIO" run --real-imu "$V102" --duration 6 --no-progress --no-plots --out
 expect_eq "real-imu exit code" "$RC" 0
 expect_eq "real-imu name" "$(jget "$T/ri/report.json" sequences.0.name)" real-imu
 expect_eq "real-imu init" "$(jget "$T/ri/report.json" sequences.0.bitvio.init)" "still start"
+# The filter assumes the flight's measured vibration, not the datasheet's 2e-3 (dataset::at_least_measured).
+expect_eq "real-imu accelerometer noise" "$(jget "$T/ri/report.json" sequences.0.bitvio.imu_noise.acc_noise_density | cut -c1-5)" 0.072
+# --imu-noise replaces it, each field in its place.
+run "$BITVIO" run --real-imu "$V102" --duration 1 --imu-noise 0.05:0.003:0.004:3e-5 --no-progress --no-plots --out "$T/rn"
+expect_eq "imu-noise exit code" "$RC" 0
+for f in acc_noise_density:0.05 gyro_noise_density:0.003 acc_random_walk:0.004 gyro_random_walk:3e-05; do
+  expect_eq "imu-noise ${f%%:*}" "$(jget "$T/rn/report.json" "sequences.0.bitvio.imu_noise.${f%%:*}")" "${f#*:}"
+done
 
 # Bad input: exit code 2, one line naming the problem.
 expect_error "bad mode" "relative" "absolute" -- "$BITVIO" run C --mode sideways
 expect_error "bad covariance scale" "vo_covariance_scale" -- "$BITVIO" run C --vo-cov-scale -1
 expect_error "bad interval" "relative_interval_s" -- "$BITVIO" run C --relative-interval 0
+expect_error "imu noise form" "--imu-noise" "ACC_N:GYRO_N:ACC_RW:GYRO_RW" -- "$BITVIO" run C --imu-noise 0.08:0.004
+expect_error "imu noise value" "--imu-noise" "gyro_noise_density" -- "$BITVIO" run C --imu-noise 0.08:0:3e-3:2e-5
 expect_error "bad gyro-aided factor" "gyro_vo_covariance_scale" -- "$BITVIO" run C --gyro-vo-cov-scale 0
 expect_error "latency beyond the buffer" "vo_latency_s" "buffer_s" -- "$BITVIO" run C --vo-latency 0.6
 expect_error "latency in absolute mode" "vo_latency_s" "relative" -- "$BITVIO" run C --vo-latency 0.05 --mode absolute

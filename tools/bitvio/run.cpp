@@ -306,6 +306,12 @@ Json sequence_json(const std::string& name, const pipeline::VioRunResult& r, con
   vio.set("on_bitvo_frames", std::move(same));
   vio.set("updates", static_cast<unsigned long long>(r.updates));
   vio.set("mean_nis", r.mean_nis);
+  Json noise = Json::object();  // the filter's IMU noise model (--imu-noise, else the sequence's)
+  noise.set("acc_noise_density", r.imu_noise.acc_noise_density);
+  noise.set("gyro_noise_density", r.imu_noise.gyro_noise_density);
+  noise.set("acc_random_walk", r.imu_noise.acc_random_walk);
+  noise.set("gyro_random_walk", r.imu_noise.gyro_random_walk);
+  vio.set("imu_noise", noise);
   if (r.relative_nees.poses > 0) {
     Json n = Json::object();
     n.set("poses", static_cast<unsigned long long>(r.relative_nees.poses));
@@ -535,6 +541,12 @@ void add_run_options(CLI::App* c, RunArgs& a) {
                 "variance factor on an unaided BIT-VO pose's covariance before fusion (default " + std::to_string(a.vo_covariance_scale) + ")");
   c->add_option("--gyro-vo-cov-scale", a.gyro_vo_covariance_scale,
                 "the same for a gyro-aided pose, --gyro-aided (default " + std::to_string(a.gyro_vo_covariance_scale) + ")");
+  c->add_option("--imu-noise", a.imu_noise,
+                "IMU noise the filter assumes, in place of the sequence's: densities of the accelerometer "
+                "[m/s^2/sqrt(Hz)] and gyro [rad/s/sqrt(Hz)], then their bias random walks [m/s^3/sqrt(Hz), "
+                "rad/s^2/sqrt(Hz)] (default: the simulator's own, or a EuRoC imu0/sensor.yaml's, else the "
+                "ADIS16448 datasheet's)")
+      ->type_name("ACC_N:GYRO_N:ACC_RW:GYRO_RW");
   c->add_option("--scale-rw", a.scale_random_walk,
                 "relative random walk of the VO scale [1/sqrt(s)] (default " + std::to_string(a.scale_random_walk) + ")");
   c->add_option("--scale-window", a.scale_window,
@@ -651,6 +663,20 @@ int cmd_run(const RunArgs& a) {
   o.align_refute_poses = a.align_refute;
   o.ekf.estimate_p_i_c = a.estimate_p_i_c;
   o.extrinsic_translation_sigma = a.extrinsic_sigma;
+  if (!a.imu_noise.empty()) {
+    const std::vector<double> n = numbers("--imu-noise", a.imu_noise, 4, 4, "ACC_N:GYRO_N:ACC_RW:GYRO_RW");
+    fusion::ImuNoiseParams p;
+    p.acc_noise_density = n[0];
+    p.gyro_noise_density = n[1];
+    p.acc_random_walk = n[2];
+    p.gyro_random_walk = n[3];
+    try {
+      p.validate();
+    } catch (const std::invalid_argument& e) {
+      throw std::invalid_argument("--imu-noise '" + a.imu_noise + "': " + e.what());
+    }
+    o.imu_noise = p;
+  }
   o.keep_series = !a.out.empty() && !a.no_plots;  // only the plots draw them
   pipeline::SourceFaultOptions source_faults;
   make_faults(a.faults, &source_faults, &o.vo_faults);

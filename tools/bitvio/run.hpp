@@ -64,6 +64,7 @@ struct RunArgs {
   bool one_thread = !pipeline_defaults().vo.stages.pipelined;              // --one-thread
   bool unconditioned_gyro_poses = !pipeline_defaults().condition_gyro_poses;  // gyro-aided poses: the points' covariance as it is
   std::vector<std::string> bitvo;     // --bitvo KEY=VALUE: BIT-VO's options by name
+  std::string imu_noise;              // --imu-noise ACC_N:GYRO_N:ACC_RW:GYRO_RW; empty: the source's
   SimArgs sim;
   FaultArgs faults;
 };

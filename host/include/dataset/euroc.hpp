@@ -131,6 +131,27 @@ ImuNoise read_imu_yaml(std::istream& in, const std::filesystem::path& name);
 // interval of `imu` (0 with fewer than 2 samples), T_b_i identity.
 ImuNoise default_imu_noise(const std::vector<ImuSample>& imu);
 
+// The white-noise densities a recording shows, for a platform whose
+// vibration (a multirotor's) is far above a datasheet's figure. Per axis,
+// the spread of successive differences: white noise of variance s^2 gives
+// differences of variance 2 s^2, and the motion's own change between samples
+// only adds to it, so the estimate errs high. The spread is 1.4826 times the
+// median absolute deviation, so spikes and short impacts do not count; the
+// axes are combined as the root mean square (the filter's density is the same
+// on each axis); density = s / sqrt(rate), at the median sample interval.
+// Empty (both 0) with fewer than 3 samples or no positive interval.
+struct MeasuredImuNoise {
+  double gyro_noise_density = 0;   // rad/s/sqrt(Hz)
+  double accel_noise_density = 0;  // m/s^2/sqrt(Hz)
+};
+MeasuredImuNoise measure_imu_noise(const std::vector<ImuSample>& imu);
+
+// The noise a filter should assume for a real recording: `stated` (a
+// sensor.yaml's, or default_imu_noise's) with each white-noise density raised
+// to what measure_imu_noise finds in `imu` where that is higher. The random
+// walks, rate and T_b_i stay as stated.
+ImuNoise at_least_measured(ImuNoise stated, const std::vector<ImuSample>& imu);
+
 // Reads an image file as 8-bit grey (colour converted, 16-bit scaled by
 // 1/257, as fpsp::load_image). Throws dataset::Error naming the file.
 GreyImage load_grey(const std::filesystem::path& file);

@@ -119,7 +119,9 @@ class Sequence {
 // imu0/sensor.yaml, or, where it is missing, from the median sample interval
 // and the EuRoC ADIS16448 figures (gyro 1.6968e-4 rad/s/sqrt(Hz) and
 // 1.9393e-5 rad/s^2/sqrt(Hz), accel 2.0e-3 m/s^2/sqrt(Hz) and
-// 3.0e-3 m/s^3/sqrt(Hz)). duration_s <= 0 takes the whole time covered by
+// 3.0e-3 m/s^3/sqrt(Hz)); the white-noise densities are then raised to what
+// the recording shows (dataset::at_least_measured: a multirotor's vibration
+// is 15 to 40 times the datasheet's). duration_s <= 0 takes the whole time covered by
 // both the ground truth and the IMU.
 // spline.time_scale must be 1 (a measured IMU cannot be slowed down).
 // Throws dataset::Error / std::invalid_argument naming the file or field.

@@ -471,6 +471,45 @@ ImuNoise default_imu_noise(const std::vector<ImuSample>& imu) {
   return n;
 }
 
+namespace {
+// 1.4826 * the median absolute deviation: the standard deviation of normal
+// data, unmoved by a few wild values. Reorders `v`.
+double robust_sigma(std::vector<double>& v) {
+  const auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
+  std::nth_element(v.begin(), mid, v.end());
+  const double med = *mid;
+  for (double& x : v) x = std::abs(x - med);
+  std::nth_element(v.begin(), mid, v.end());
+  return 1.4826 * *mid;
+}
+}  // namespace
+
+MeasuredImuNoise measure_imu_noise(const std::vector<ImuSample>& imu) {
+  MeasuredImuNoise m;
+  const double rate = default_imu_noise(imu).rate_hz;
+  if (imu.size() < 3 || !(rate > 0)) return m;
+  std::vector<double> d(imu.size() - 1);
+  const auto density = [&](auto value) {
+    double sum_sq = 0;
+    for (int k = 0; k < 3; ++k) {
+      for (size_t i = 1; i < imu.size(); ++i) d[i - 1] = value(imu[i])[k] - value(imu[i - 1])[k];
+      const double s = robust_sigma(d) / std::sqrt(2.0);
+      sum_sq += s * s;
+    }
+    return std::sqrt(sum_sq / 3.0) / std::sqrt(rate);
+  };
+  m.gyro_noise_density = density([](const ImuSample& x) -> const Eigen::Vector3d& { return x.gyro_rad_s; });
+  m.accel_noise_density = density([](const ImuSample& x) -> const Eigen::Vector3d& { return x.accel_m_s2; });
+  return m;
+}
+
+ImuNoise at_least_measured(ImuNoise stated, const std::vector<ImuSample>& imu) {
+  const MeasuredImuNoise m = measure_imu_noise(imu);
+  stated.gyro_noise_density = std::max(stated.gyro_noise_density, m.gyro_noise_density);
+  stated.accel_noise_density = std::max(stated.accel_noise_density, m.accel_noise_density);
+  return stated;
+}
+
 ImuNoise read_imu_yaml(const fs::path& file) {
   std::ifstream in = open_or_throw(file);
   return read_imu_yaml(in, file);

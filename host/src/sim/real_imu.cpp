@@ -32,7 +32,9 @@ Sequence real_imu_sequence(const std::string& euroc_root, SequenceOptions opt, c
   if (opt.duration_s > span + 1e-9)
     throw std::invalid_argument("duration " + std::to_string(opt.duration_s) + " s exceeds the " + std::to_string(span) +
                                 " s covered by both the ground truth and the IMU of " + euroc_root);
-  const dataset::ImuNoise noise = seq.imu_noise ? *seq.imu_noise : dataset::default_imu_noise(raw);
+  // What the filter will assume: the stated figures, raised to the vibration the recording shows.
+  const dataset::ImuNoise noise =
+      dataset::at_least_measured(seq.imu_noise ? *seq.imu_noise : dataset::default_imu_noise(raw), raw);
   opt.imu.rate_hz = noise.rate_hz;
   opt.imu.params.gyro_noise_density = noise.gyro_noise_density;
   opt.imu.params.gyro_random_walk = noise.gyro_random_walk;

@@ -69,6 +69,13 @@ void VioRunOptions::validate() const {
   align.validate();
   imu_check.validate();
   vo_faults.validate();
+  if (imu_noise) {
+    try {
+      imu_noise->validate();
+    } catch (const std::invalid_argument& e) {
+      throw std::invalid_argument(std::string("VioRunOptions: imu_noise: ") + e.what());
+    }
+  }
   auto pos = [](double v, const char* name) {
     if (!(v > 0) || !std::isfinite(v)) throw std::invalid_argument(std::string("VioRunOptions: ") + name + " must be > 0");
   };
@@ -993,13 +1000,15 @@ class VoFaultInjector {
 
 VioRunResult run_vio(FrameSource& src, const VioRunOptions& o, const std::function<void(const VioFrame&)>& on_frame) {
   o.validate();
-  const std::optional<ImuInfo> imu = src.imu();
+  std::optional<ImuInfo> imu = src.imu();
   if (!imu) throw std::invalid_argument(src.name() + ": the sequence has no IMU (BIT-VIO needs one; bitvio vo runs BIT-VO alone)");
+  if (o.imu_noise) imu->noise = *o.imu_noise;
   const auto wall0 = std::chrono::steady_clock::now();
   VoRunner vo(src.camera(), o.vo, imu);
   vo.reserve(src.size());
   Vio vio(o, *imu);
   VioRunResult r;
+  r.imu_noise = imu->noise;
   r.bitvio.reserve(src.size());
   r.imu_only.reserve(src.size());
   SensorStage sensor(src.camera(), o.vo.front_end, o.vo.noise);

@@ -76,7 +76,8 @@ class SimSource final : public FrameSource {
 // at the frame stamps (linear / slerp between the neighbouring rows, none
 // outside the ground truth's span or across gaps above 50 ms). The IMU is
 // imu0 (noise densities from imu0/sensor.yaml, else the EuRoC ADIS16448
-// figures as sim::real_imu_sequence).
+// figures, raised to the recording's measured vibration, as
+// sim::real_imu_sequence).
 class EurocSource final : public FrameSource {
  public:
   explicit EurocSource(const std::string& root, const dataset::ReadOptions& read = {});

@@ -83,6 +83,11 @@ fusion::ViAlignOptions bitvo_align_options();
 struct VioRunOptions {
   VoRunOptions vo;
   fusion::EkfOptions ekf = bitvo_ekf_options();  // imu noise, p_i_c and gravity_w are replaced by the source's
+  // The IMU noise the filter, the alignment and gyro-aided BIT-VO assume, in
+  // place of the source's (ImuInfo::noise: a simulator's own, or a EuRoC
+  // sensor.yaml's, else the ADIS16448 datasheet). A flying platform's
+  // vibration is far above a datasheet's white noise; empty: the source's.
+  std::optional<fusion::ImuNoiseParams> imu_noise;
   VioMode mode = VioMode::Relative;
   // s, > 0: time between the two poses of a relative measurement. BIT-VO's
   // relative poses are better determined as parallax grows (translation
@@ -293,6 +298,7 @@ struct VioRunResult {
   size_t align_disagreements = 0;      // alignment windows that passed but disagreed with the one before (align_windows)
   size_t alignments_refuted = 0;       // alignments given up for a new one (align_refute_poses)
   size_t updates = 0;                  // poses fused
+  fusion::ImuNoiseParams imu_noise;    // what the filter assumed: the source's, or VioRunOptions::imu_noise
   // Mean NIS of the fused poses: 6 if BIT-VO's (scaled) covariance matched
   // its errors as the filter sees them (a consistency check that needs no
   // ground truth).
