@@ -544,8 +544,8 @@ void add_run_options(CLI::App* c, RunArgs& a) {
   c->add_option("--imu-noise", a.imu_noise,
                 "IMU noise the filter assumes, in place of the sequence's: densities of the accelerometer "
                 "[m/s^2/sqrt(Hz)] and gyro [rad/s/sqrt(Hz)], then their bias random walks [m/s^3/sqrt(Hz), "
-                "rad/s^2/sqrt(Hz)] (default: the simulator's own, or a EuRoC imu0/sensor.yaml's, else the "
-                "ADIS16448 datasheet's)")
+                "rad/s^2/sqrt(Hz)] (default: the simulator's own; for a recording, its imu0/sensor.yaml's or the "
+                "ADIS16448 datasheet's, the densities raised to the vibration the samples show)")
       ->type_name("ACC_N:GYRO_N:ACC_RW:GYRO_RW");
   c->add_option("--scale-rw", a.scale_random_walk,
                 "relative random walk of the VO scale [1/sqrt(s)] (default " + std::to_string(a.scale_random_walk) + ")");

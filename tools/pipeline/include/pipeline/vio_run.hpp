@@ -84,9 +84,9 @@ struct VioRunOptions {
   VoRunOptions vo;
   fusion::EkfOptions ekf = bitvo_ekf_options();  // imu noise, p_i_c and gravity_w are replaced by the source's
   // The IMU noise the filter, the alignment and gyro-aided BIT-VO assume, in
-  // place of the source's (ImuInfo::noise: a simulator's own, or a EuRoC
-  // sensor.yaml's, else the ADIS16448 datasheet). A flying platform's
-  // vibration is far above a datasheet's white noise; empty: the source's.
+  // place of the source's (ImuInfo::noise: a simulator's own; for a
+  // recording, a sensor.yaml's or the ADIS16448 datasheet's, raised to the
+  // vibration its samples show, dataset::at_least_measured). Empty: the source's.
   std::optional<fusion::ImuNoiseParams> imu_noise;
   VioMode mode = VioMode::Relative;
   // s, > 0: time between the two poses of a relative measurement. BIT-VO's
