@@ -88,8 +88,9 @@ class FaultySource final : public pipeline::FrameSource {
 // Its points then slipped to neighbouring checkerboard corners, and the
 // rotation errors, off-scale poses and scale collapses that the filter's
 // defences below are tested on came from those slips (docs/bitvo.md). The
-// cases keep them.
+// cases keep them, with the 0.2 s relative interval they were found at.
 pipeline::VioRunOptions slipping_bitvo(pipeline::VioRunOptions o = {}) {
+  o.relative_interval_s = 0.2;
   bitvo::OdometryOptions& b = o.vo.odometry;
   b.match.radius_px = 4.0;
   b.track_match.radius_px = 3.0;
@@ -655,7 +656,7 @@ TEST_CASE("BIT-VIO: imu_noise replaces the source's IMU noise in the filter", "[
 
 TEST_CASE("BIT-VIO: VO poses that arrive late are fused at their own time", "[pipeline][vio][latency]") {
   // vo_latency_s: each pose reaches the filter 250 ms (75 frames) after its
-  // frame, longer than the relative interval (0.2 s). The filter applies it
+  // frame, longer than the relative interval (0.15 s). The filter applies it
   // at its stamp from its buffer. Fusion of the map begins at the first pose
   // after the scale fit has arrived (the fit re-initialises the filter, so
   // older poses have left its history), at most the latency later than on
@@ -680,18 +681,23 @@ TEST_CASE("BIT-VIO: VO poses that arrive late are fused at their own time", "[pi
   const pipeline::VioRunResult a = run_with(0.0, &on_time, &vo0);
   const pipeline::VioRunResult b = run_with(0.25, &late, &vo1);
   const int64_t latency_ns = 250'000'000, frame_ns = 3'333'334;
+  const double interval_ns = pipeline::VioRunOptions{}.relative_interval_s * 1e9;
   REQUIRE(vo1 == vo0);  // BIT-VO itself is not affected
   REQUIRE(a.updates >= 10);
   for (const Attempt& x : on_time) CHECK(x.pose_ns == x.frame_ns);
   // Each late attempt: a pose of BIT-VO's, fused at the first frame at or
   // after its arrival, in stamp order, at least a relative interval apart.
-  REQUIRE(late.size() >= on_time.size() - 3);
+  // Frames show at most a latency's worth of attempts fewer at each end:
+  // fusion starts up to the latency later, and the last poses arrive after
+  // the last frame.
+  const size_t per_latency = static_cast<size_t>(std::ceil(static_cast<double>(latency_ns) / interval_ns));
+  REQUIRE(late.size() + 2 * per_latency >= on_time.size());
   for (size_t i = 0; i < late.size(); ++i) {
     INFO("late attempt " << i);
     CHECK(std::binary_search(vo1.begin(), vo1.end(), late[i].pose_ns));
     CHECK(late[i].frame_ns >= late[i].pose_ns + latency_ns);
     CHECK(late[i].frame_ns < late[i].pose_ns + latency_ns + frame_ns);
-    if (i > 0) CHECK(late[i].pose_ns - late[i - 1].pose_ns >= 200'000'000 - 1'000'000);
+    if (i > 0) CHECK(late[i].pose_ns - late[i - 1].pose_ns >= static_cast<int64_t>(interval_ns) - 1'000'000);
   }
   // Fused after the last frame: updates counts them, no frame shows them.
   size_t applied_in_frames = 0;

@@ -90,11 +90,12 @@ struct VioRunOptions {
   std::optional<fusion::ImuNoiseParams> imu_noise;
   VioMode mode = VioMode::Relative;
   // s, > 0: time between the two poses of a relative measurement. BIT-VO's
-  // relative poses are better determined as parallax grows (translation
-  // direction error 28 -> 20 deg RMS from 0.1 to 0.2 s on the suite) while
-  // its rotation drifts (0.49 -> 0.60 deg); 0.2 s gave the lowest BIT-VIO
-  // error of 0.1, 0.2, 0.3 and 0.5 s (docs/results.md).
-  double relative_interval_s = 0.2;
+  // relative poses are better determined as parallax grows while their
+  // rotation drifts. With slipping points (before 2026-12-25) 0.2 s fused
+  // best of 0.1, 0.2, 0.3 and 0.5 s; since then 0.15 s is 7 % better than
+  // 0.2 s over six texture and IMU seeds, better on each, and level on the
+  // real-IMU V1_02 (docs/results.md, "The relative interval").
+  double relative_interval_s = 0.15;
   double absolute_interval_s = 0.0;    // s, >= 0: Absolute mode, least time between pose updates (0: every frame)
   // s, >= 0: BIT-VO's processing delay. A pose of the frame at t reaches the
   // filter at the first frame at or after t + vo_latency_s, when the IMU has
