@@ -13,9 +13,9 @@
 #include <fstream>
 #include <functional>
 #include <initializer_list>
-#include <random>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core.hpp>
+#include <random>
 #include <string>
 #include <vector>
 

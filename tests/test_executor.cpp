@@ -95,6 +95,23 @@ fpsp::Program random_macros(std::mt19937& rng, int n) {
   return k.finish();
 }
 
+// A rows x cols device whose A, C, D and NEWS hold uniform values in
+// [-bound, bound] drawn from `seed`.
+fpsp::Device random_device(int rows, int cols, float bound, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> u(-bound, bound);
+  fpsp::DeviceOptions o;
+  o.rows = rows;
+  o.cols = cols;
+  fpsp::Device dev(o);
+  for (Reg r : {Reg::A, Reg::C, Reg::D, Reg::NEWS}) {
+    std::vector<float> v(static_cast<size_t>(rows) * static_cast<size_t>(cols));
+    for (auto& x : v) x = u(rng);
+    dev.set_analog(r, v);
+  }
+  return dev;
+}
+
 void compare_paths(const fpsp::Program& p, int rows, int cols, std::mt19937& rng, int trial) {
   std::uniform_real_distribution<float> u(-100, 100);
   fpsp::DeviceOptions o1;
@@ -153,17 +170,7 @@ TEST_CASE("executor: a value overwritten only under a partial FLAG is still stor
     k.bus(NEWS, D);
     k.all();
   });
-  std::mt19937 rng(3);
-  std::uniform_real_distribution<float> u(-100, 100);
-  fpsp::DeviceOptions o;
-  o.rows = 64;
-  o.cols = 64;
-  fpsp::Device dev(o);
-  for (Reg r : {A, C, D, NEWS}) {
-    std::vector<float> v(64 * 64);
-    for (auto& x : v) x = u(rng);
-    dev.set_analog(r, v);
-  }
+  fpsp::Device dev = random_device(64, 64, 100.0f, 3);
   const auto a = dev.analog(A), c = dev.analog(C), d = dev.analog(D);
   dev.run(p);
   const auto news = dev.analog(NEWS);
@@ -190,17 +197,7 @@ TEST_CASE("executor: a fused pair adds its sources in program order", "[executor
         k.bus(NEWS, cs.x, cs.y, cs.z);
         k.bus(F, NEWS);
       });
-      std::mt19937 rng(5);
-      std::uniform_real_distribution<float> u(-40, 40);  // sums stay inside the analog range
-      fpsp::DeviceOptions o;
-      o.rows = 64;
-      o.cols = 70;
-      fpsp::Device dev(o);
-      for (Reg r : {A, C, D, NEWS}) {
-        std::vector<float> v(64 * 70);
-        for (auto& x : v) x = u(rng);
-        dev.set_analog(r, v);
-      }
+      fpsp::Device dev = random_device(64, 70, 40.0f, 5);  // sums stay inside the analog range
       std::map<Reg, std::vector<float>> in;
       for (Reg r : {A, C, D, NEWS}) in[r] = dev.analog(r);
       in[E] = in[reads_ahead ? NEWS : A];
