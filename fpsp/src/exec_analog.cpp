@@ -26,7 +26,9 @@ template <int N>
 
 // acc + s[0][c] + s[1][c] + ..., added left to right: a fused pair must sum
 // P first and then the other sources one by one, as the in-order ICW does
-// ((P + s0) + s1, not P + (s0 + s1), which rounds differently).
+// ((P + s0) + s1, not P + (s0 + s1), which rounds differently). Kept apart
+// from sum_at: sum_at built on it compiles the bus loops differently (GCC 12
+// -O3), and a benchmark this noisy could not show that the change was free.
 template <int N>
 [[gnu::always_inline]] inline float sum_onto(float acc, const float* const* s, long c) {
   if constexpr (N > 0) acc += s[0][c];

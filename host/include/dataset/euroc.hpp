@@ -175,6 +175,9 @@ struct EurocSequence {
   const std::vector<ImageEntry>& require_images() const;
   const std::vector<ImuSample>& require_imu() const;
   const std::vector<GroundTruthState>& require_ground_truth() const;
+  // The IMU noise a filter should assume for this recording: imu_noise, else
+  // default_imu_noise(imu), raised by at_least_measured (declared below).
+  ImuNoise filter_imu_noise() const;
 };
 
 // `root` is the sequence folder (containing mav0/) or the mav0 folder itself.

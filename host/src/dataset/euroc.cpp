@@ -510,6 +510,10 @@ ImuNoise at_least_measured(ImuNoise stated, const std::vector<ImuSample>& imu) {
   return stated;
 }
 
+ImuNoise EurocSequence::filter_imu_noise() const {
+  return at_least_measured(imu_noise ? *imu_noise : default_imu_noise(imu), imu);
+}
+
 ImuNoise read_imu_yaml(const fs::path& file) {
   std::ifstream in = open_or_throw(file);
   return read_imu_yaml(in, file);

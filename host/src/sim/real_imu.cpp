@@ -32,9 +32,7 @@ Sequence real_imu_sequence(const std::string& euroc_root, SequenceOptions opt, c
   if (opt.duration_s > span + 1e-9)
     throw std::invalid_argument("duration " + std::to_string(opt.duration_s) + " s exceeds the " + std::to_string(span) +
                                 " s covered by both the ground truth and the IMU of " + euroc_root);
-  // What the filter will assume: the stated figures, raised to the vibration the recording shows.
-  const dataset::ImuNoise noise =
-      dataset::at_least_measured(seq.imu_noise ? *seq.imu_noise : dataset::default_imu_noise(raw), raw);
+  const dataset::ImuNoise noise = seq.filter_imu_noise();  // the stated figures, raised to the recording's vibration
   opt.imu.rate_hz = noise.rate_hz;
   opt.imu.params.gyro_noise_density = noise.gyro_noise_density;
   opt.imu.params.gyro_random_walk = noise.gyro_random_walk;

@@ -83,8 +83,7 @@ bool EurocSource::next(SourceFrame& f) {
 
 std::optional<ImuInfo> EurocSource::imu() const {
   if (seq_.imu.empty()) return std::nullopt;
-  const dataset::ImuNoise n =
-      dataset::at_least_measured(seq_.imu_noise ? *seq_.imu_noise : dataset::default_imu_noise(seq_.imu), seq_.imu);
+  const dataset::ImuNoise n = seq_.filter_imu_noise();
   // T_i_c = T_b_i^-1 T_b_c (EuRoC's imu0 has T_BS = identity; honoured anyway).
   const Eigen::Matrix3d R_b_i = n.T_b_i.topLeftCorner<3, 3>();
   const Eigen::Vector3d p_b_i = n.T_b_i.topRightCorner<3, 1>();
